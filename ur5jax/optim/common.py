@@ -1,0 +1,172 @@
+"""Bookkeeping shared by every optimiser: sampling, evaluation, history, the loop.
+
+Each algorithm module writes only its `init` and its one-generation `step`;
+`make_run` turns the step into the compiled multi-generation loop, and
+`history_record` is the per-generation summary all of them report.
+
+The PRNG key lives in the state (`state.key`): `run(state, ..., generations=k)`
+takes no key, and splitting the stored key once per generation makes k1
+generations followed by k2 generations the same computation as k1 + k2
+generations, bit for bit. Each `step(state, key, ...)` itself receives its key
+explicitly and never reads `state.key`.
+"""
+from __future__ import annotations
+
+import functools
+from typing import Any, Callable
+
+import jax
+import jax.numpy as jnp
+from jax import Array
+
+from ur5jax.metrics import hypervolume
+from ur5jax.optim.archive import Archive
+
+Evaluate = Callable[[Array], tuple[Array, Array]]
+"""x (P, n) -> (f (P, m), cv (P,)); cv >= 0, feasible iff cv == 0."""
+
+
+def as_bounds(lower, upper) -> tuple[Array, Array]:
+    """Bounds as float arrays of the default float dtype, (n,) each."""
+    lower = jnp.asarray(lower, dtype=jnp.result_type(float))
+    upper = jnp.asarray(upper, dtype=jnp.result_type(float))
+    lower, upper = jnp.broadcast_arrays(lower, upper)
+    if lower.ndim != 1:
+        raise ValueError(f"lower and upper must be (n,) vectors, got shape {lower.shape}")
+    return lower, upper
+
+
+def evaluate_population(evaluate: Evaluate, x: Array) -> tuple[Array, Array]:
+    """Call `evaluate` once on the whole population and check what comes back.
+
+    Args:
+      evaluate: the problem.
+      x: (P, n) decision vectors.
+
+    Returns:
+      f (P, m) and cv (P,), in x's dtype; NaN objectives count as infeasible
+      (cv = inf) so that they can never enter the archive or win a comparison.
+    """
+    f, cv = evaluate(x)
+    f = jnp.asarray(f, x.dtype)
+    cv = jnp.asarray(cv, x.dtype)
+    population = x.shape[0]
+    if f.ndim != 2 or f.shape[0] != population or cv.shape != (population,):
+        raise ValueError(
+            f"evaluate must map x ({population}, n) to f ({population}, m) and cv ({population},); "
+            f"got f {f.shape} and cv {cv.shape}")
+    broken = jnp.any(jnp.isnan(f), axis=1) | jnp.isnan(cv)                     # (P,) bool
+    return f, jnp.where(broken, jnp.inf, jnp.maximum(cv, 0))
+
+
+def uniform_population(key: Array, lower: Array, upper: Array, population: int) -> Array:
+    """(P, n) points drawn uniformly in the box [lower, upper]."""
+    u = jax.random.uniform(key, (population, lower.shape[0]), lower.dtype)
+    return lower + u * (upper - lower)
+
+
+def reference_point_from(f: Array, reference_point) -> Array:
+    """The reference point the history's hypervolume uses, (m,).
+
+    The given one if not None; otherwise the initial population's worst value
+    per objective plus 10 % of its range (each run then has its own; pass one
+    explicitly to compare runs).
+    """
+    if reference_point is not None:
+        return jnp.broadcast_to(jnp.asarray(reference_point, f.dtype), f.shape[1:])
+    finite = jnp.where(jnp.isfinite(f), f, jnp.nan)
+    worst = jnp.nanmax(finite, axis=0)
+    best = jnp.nanmin(finite, axis=0)
+    return worst + 0.1 * (worst - best)
+
+
+def history_record(archive: Archive, cv: Array, reference_point: Array) -> dict[str, Array]:
+    """One generation's summary.
+
+    Keys:
+      hypervolume: exact hypervolume of the archive w.r.t. the state's
+        reference point (NaN when m > 2).
+      feasible_fraction: share of the population with cv == 0.
+      archive_size: number of valid archive entries (int32).
+      min_cv: smallest violation in the population.
+    """
+    m = archive.f.shape[1]
+    if m <= 2:
+        volume = hypervolume(archive.f, reference_point, archive.valid)
+    else:
+        volume = jnp.asarray(jnp.nan, archive.f.dtype)
+    return {
+        "hypervolume": volume,
+        "feasible_fraction": jnp.mean(cv <= 0).astype(archive.f.dtype),
+        "archive_size": jnp.sum(archive.valid, dtype=jnp.int32),
+        "min_cv": jnp.min(cv),
+    }
+
+
+def make_run(step: Callable[..., Any]) -> Callable[..., tuple[Any, dict[str, Array]]]:
+    """Compile `generations` calls of `step` into one `lax.scan`.
+
+    The returned function is
+      run(state, evaluate, lower, upper, generations, options) -> (state, history)
+    jitted with `evaluate` and `generations` static (pass the same function
+    object each time to reuse the compiled loop); history maps each key of
+    `history_record` to a (generations,) array.
+    """
+
+    @functools.partial(jax.jit, static_argnames=("evaluate", "generations"))
+    def run(state, evaluate: Evaluate, lower, upper, generations: int, options):
+        lower, upper = as_bounds(lower, upper)
+
+        def one_generation(state, _):
+            key, step_key = jax.random.split(state.key)
+            state = step(state._replace(key=key), step_key, evaluate, lower, upper, options)
+            state = state._replace(generation=state.generation + 1)
+            return state, history_record(state.archive, state.cv, state.reference_point)
+
+        return jax.lax.scan(one_generation, state, None, length=generations)
+
+    return run
+
+
+def register_options(cls):
+    """Freeze a dataclass of options and register it as a pytree.
+
+    Fields whose metadata has static=True (sizes, choices of operator) go into
+    the tree structure, so changing them recompiles; all others are leaves
+    (numbers, traced under jit, so changing them does not recompile).
+    """
+    import dataclasses
+
+    fields = dataclasses.fields(cls)
+    static = [f.name for f in fields if f.metadata.get("static", False)]
+    data = [f.name for f in fields if not f.metadata.get("static", False)]
+    return jax.tree_util.register_dataclass(cls, data_fields=data, meta_fields=static)
+
+
+def draw_uniforms(key: Array, rows: int, dtype, **widths: int) -> dict[str, Array]:
+    """Every random number of one generation from ONE `jax.random.uniform` call.
+
+    On XLA:CPU each threefry call site costs about a second of compilation, so
+    a step draws a single (rows, sum(widths)) block and slices it by name.
+
+    Args:
+      key: PRNG key.
+      rows: leading size (usually the population).
+      dtype: float dtype of the draws.
+      **widths: name -> number of uniforms per row.
+
+    Returns:
+      name -> (rows, width) uniforms in [0, 1); a width of 1 gives (rows,).
+    """
+    block = jax.random.uniform(key, (rows, sum(widths.values())), dtype)
+    draws, start = {}, 0
+    for name, width in widths.items():
+        piece = block[:, start:start + width]
+        draws[name] = piece[:, 0] if width == 1 else piece
+        start += width
+    return draws
+
+
+def random_index(u: Array, size) -> Array:
+    """Integer in [0, size) from a uniform u in [0, 1), elementwise; int32."""
+    return jnp.minimum(jnp.floor(u * size).astype(jnp.int32), jnp.asarray(size, jnp.int32) - 1)

@@ -1,0 +1,378 @@
+"""MOEA/D with CDP inside the subproblem comparison (C-MOEA/D, thesis 3.3).
+
+Zhang & Li 2007, "MOEA/D: a multiobjective evolutionary algorithm based on
+decomposition", IEEE TEVC 11(6): one subproblem per individual with weights
+uniform on the simplex, T nearest weights as its neighbourhood, mating and
+replacement among neighbours. Li & Zhang 2009 (MOEA/D-DE, IEEE TEVC 13(2))
+add the mating probability delta (else the whole population is the pool), the
+cap nr on replacements per child and DE/rand/1 variation. Deb 2000's CDP
+decides every replacement (see `cdp.py`).
+
+One generation (`step`):
+1. For every subproblem i pick its pool: the neighbourhood B(i) with
+   probability delta, else the whole population (Li & Zhang 2009, step 2.1).
+2. Make one child per subproblem from parents of its pool: SBX + polynomial
+   mutation (Zhang & Li 2007) or DE/rand/1 + polynomial mutation (Li & Zhang
+   2009, step 2.2). All P children come from the population at the start of
+   the generation, so they are evaluated in ONE `evaluate` call.
+3. Update the ideal point with the children (Zhang & Li 2007, step 2.3);
+   the nadir estimate is the current population's worst value per objective
+   (Zhang & Li 2007, section V-E); objectives are normalised by both.
+4. Replacement (Li & Zhang 2009, step 2.4), child y of subproblem i visits the
+   members j of its pool in random order and takes the place of x_j when y is
+   at least as good under CDP on g(. | w_j), at most nr times. Two variants:
+   - "sequential": children applied one after another (i = 0..P-1) by
+     `lax.scan`, each seeing the replacements of the ones before it, as in the
+     papers' loop.
+   - "batched": every child compares against the start-of-generation
+     population and picks its (at most nr) subproblems at once; every
+     subproblem then keeps the CDP-best of the children that chose it (each of
+     which is at least as good as its current solution). nr still holds.
+5. The children enter the external archive.
+"""
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import math
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax import Array
+
+from ur5jax.optim.archive import Archive, archive_init, archive_update
+from ur5jax.optim.cdp import cdp_best_index, cdp_better
+from ur5jax.optim.common import (
+    Evaluate, as_bounds, draw_uniforms, evaluate_population, make_run, random_index,
+    reference_point_from, register_options, uniform_population)
+from ur5jax.optim.variation import de_rand_1, polynomial_mutation, sbx
+
+DECOMPOSITIONS = ("weighted_sum", "tchebycheff", "pbi")
+VARIATIONS = ("sbx", "de")
+UPDATES = ("sequential", "batched")
+_STATIC = {"static": True}
+
+
+@register_options
+@dataclasses.dataclass(frozen=True)
+class MOEADOptions:
+    """Options of MOEA/D. Static fields (marked) fix shapes or code paths and
+    recompile when changed; the numbers are traced.
+
+    Attributes:
+      decomposition: "tchebycheff" (default), "weighted_sum" or "pbi" (static).
+      variation: "sbx" (SBX + polynomial mutation) or "de" (DE/rand/1 +
+        polynomial mutation, MOEA/D-DE) (static).
+      update: "sequential" or "batched" replacement (static).
+      neighbourhood: T; None = 10 % of the population, at least 2 (static,
+        read by `init`).
+      archive_capacity: archive slots; None = population size (static, `init`).
+      normalise: normalise objectives by the ideal and nadir estimates (static).
+      delta: probability of mating within the neighbourhood.
+      nr: at most this many replacements per child.
+      eta_c: SBX distribution index.
+      eta_m: polynomial mutation distribution index.
+      p_m: per-variable mutation probability; None = 1/n.
+      theta: PBI penalty.
+      de_f: DE scale factor F.
+      de_cr: DE crossover rate CR.
+      reference_point: (m,) reference point of the history's hypervolume;
+        None = derived from the initial population (read by `init`).
+    """
+
+    decomposition: str = dataclasses.field(default="tchebycheff", metadata=_STATIC)
+    variation: str = dataclasses.field(default="sbx", metadata=_STATIC)
+    update: str = dataclasses.field(default="sequential", metadata=_STATIC)
+    neighbourhood: int | None = dataclasses.field(default=None, metadata=_STATIC)
+    archive_capacity: int | None = dataclasses.field(default=None, metadata=_STATIC)
+    normalise: bool = dataclasses.field(default=True, metadata=_STATIC)
+    delta: float = 0.9          # Li & Zhang 2009
+    nr: int = 2                 # Li & Zhang 2009
+    eta_c: float = 20.0         # Zhang & Li 2007, section V-A
+    eta_m: float = 20.0
+    p_m: float | None = None
+    theta: float = 5.0          # Zhang & Li 2007, section V-D
+    de_f: float = 0.5           # Li & Zhang 2009, section IV-C
+    de_cr: float = 1.0
+    reference_point: object = None
+
+    def __post_init__(self):
+        for name, allowed in (("decomposition", DECOMPOSITIONS), ("variation", VARIATIONS),
+                              ("update", UPDATES)):
+            if getattr(self, name) not in allowed:
+                raise ValueError(f"MOEA/D {name} must be one of {allowed}, got {getattr(self, name)!r}")
+
+
+class MOEADState(NamedTuple):
+    """MOEA/D state; P = population, n = variables, m = objectives, T, C.
+
+    Fields:
+      x: (P, n) solution of each subproblem.
+      f: (P, m) its objectives.
+      cv: (P,) its violation.
+      weights: (P, m) weight vector of each subproblem.
+      neighbours: (P, T) int32 indices of the T nearest weights (self first).
+      ideal: (m,) running ideal point (best value seen per objective).
+      archive: the external archive (capacity C).
+      reference_point: (m,) reference point of the history's hypervolume.
+      key: PRNG key, split once per generation by `run`.
+      generation: () int32, generations done.
+    """
+
+    x: Array
+    f: Array
+    cv: Array
+    weights: Array
+    neighbours: Array
+    ideal: Array
+    archive: Archive
+    reference_point: Array
+    key: Array
+    generation: Array
+
+
+def uniform_weights(population: int, m: int) -> np.ndarray:
+    """Weight vectors uniform on the (m-1)-simplex, one per subproblem.
+
+    Simplex-lattice design (Das & Dennis 1998), as Zhang & Li 2007 section V-A:
+    all w with components in {0, 1/H, ..., 1} summing to 1. For m = 2 this is
+    w_i = (i/(P-1), 1 - i/(P-1)) for any P; for m >= 3 P must be a lattice size
+    C(H+m-1, m-1).
+
+    Returns:
+      (P, m) float64.
+    """
+    if m == 1:
+        return np.ones((population, 1))
+    if m == 2:
+        t = np.linspace(0.0, 1.0, population)
+        return np.stack([t, 1.0 - t], axis=1)
+    sizes = {math.comb(h + m - 1, m - 1): h for h in range(1, 200)}
+    if population not in sizes:
+        valid = sorted(s for s in sizes if s <= 10 * population)[:12]
+        raise ValueError(f"MOEA/D with {m} objectives needs a simplex-lattice population size, "
+                         f"one of {valid}...; got {population}")
+    h = sizes[population]
+    points = [np.diff([0, *c, h + m - 1]) - 1
+              for c in itertools.combinations(range(1, h + m), m - 1)]
+    return np.asarray(points, np.float64) / h
+
+
+def neighbourhoods(weights: np.ndarray, size: int) -> np.ndarray:
+    """(P, T) int32 indices of the T weight vectors nearest to each (Euclidean),
+    the vector itself first (Zhang & Li 2007, initialisation step 1.1)."""
+    distance = np.linalg.norm(weights[:, None, :] - weights[None, :, :], axis=-1)   # (P, P)
+    return np.argsort(distance, axis=1, kind="stable")[:, :size].astype(np.int32)
+
+
+def scalarise(f: Array, weight: Array, ideal: Array, scale: Array, decomposition: str,
+              theta) -> Array:
+    """Subproblem value g(f | w) of the normalised objectives f' = (f - z*)/scale.
+
+    Zhang & Li 2007 eqs. 1-4 (thesis 3-3..3-5):
+      weighted sum  g = sum_k w_k f'_k
+      Tchebycheff   g = max_k w_k |f'_k|  (a zero weight counts as 1e-6, so that
+                    the boundary subproblems still see every objective)
+      PBI           d1 = f'.w/|w|, d2 = |f' - d1 w/|w||, g = d1 + theta d2
+
+    Args:
+      f: (..., m) objectives.
+      weight: (..., m) weights (broadcast against f).
+      ideal: (m,) ideal point z*.
+      scale: (m,) positive normalisation (nadir - ideal, or ones).
+      decomposition: one of DECOMPOSITIONS.
+      theta: PBI penalty.
+
+    Returns:
+      (...) g values.
+    """
+    normalised = (f - ideal) / scale                                           # (..., m)
+    if decomposition == "weighted_sum":
+        return jnp.sum(weight * normalised, axis=-1)
+    if decomposition == "tchebycheff":
+        return jnp.max(jnp.maximum(weight, 1e-6) * jnp.abs(normalised), axis=-1)
+    direction = weight / jnp.linalg.norm(weight, axis=-1, keepdims=True)        # (..., m)
+    d1 = jnp.sum(normalised * direction, axis=-1)
+    d2 = jnp.linalg.norm(normalised - d1[..., None] * direction, axis=-1)
+    return d1 + theta * d2
+
+
+def _finite_min(f: Array) -> Array:
+    return jnp.min(jnp.where(jnp.isfinite(f), f, jnp.inf), axis=0)
+
+
+def _init(key: Array, evaluate: Evaluate, lower, upper, population: int,
+          options: MOEADOptions) -> MOEADState:
+    """Initial MOEA/D state: uniform random population, evaluated once.
+
+    Args:
+      key: PRNG key (raw uint32 or typed).
+      evaluate: x (P, n) -> (f (P, m), cv (P,)).
+      lower, upper: (n,) bounds.
+      population: P (static).
+      options: MOEADOptions.
+
+    Returns:
+      MOEADState at generation 0; its archive holds the initial population's
+      feasible non-dominated points.
+    """
+    lower, upper = as_bounds(lower, upper)
+    key_x, key_state = jax.random.split(key)
+    x = uniform_population(key_x, lower, upper, population)                   # (P, n)
+    f, cv = evaluate_population(evaluate, x)                                   # (P, m), (P,)
+    n, m = x.shape[1], f.shape[1]
+    size = options.neighbourhood or max(2, math.ceil(0.1 * population))
+    if not 2 <= size <= population:
+        raise ValueError(f"MOEA/D neighbourhood must be in [2, {population}], got {size}")
+    weights = uniform_weights(population, m)
+    capacity = options.archive_capacity or population
+    archive = archive_update(archive_init(capacity, n, m, x.dtype), x, f, cv)
+    return MOEADState(
+        x=x, f=f, cv=cv,
+        weights=jnp.asarray(weights, x.dtype),
+        neighbours=jnp.asarray(neighbourhoods(weights, size)),
+        ideal=_finite_min(f),
+        archive=archive,
+        reference_point=reference_point_from(f, options.reference_point),
+        key=key_state,
+        generation=jnp.zeros((), jnp.int32),
+    )
+
+
+init = jax.jit(_init, static_argnames=("evaluate", "population"))
+
+
+def _choose_parents(u_first: Array, u_second: Array, from_neighbours: Array,
+                    neighbours: Array) -> tuple[Array, Array]:
+    """Two distinct members of every subproblem's pool, (P,) int32 each.
+
+    Args:
+      u_first, u_second: (P,) uniforms.
+      from_neighbours: (P,) bool, pool = neighbourhood, else whole population.
+      neighbours: (P, T) int32.
+    """
+    population, size = neighbours.shape
+    pool_size = jnp.where(from_neighbours, size, population)                  # (P,)
+    first = random_index(u_first, pool_size)
+    second = (first + 1 + random_index(u_second, pool_size - 1)) % pool_size   # != first
+    rows = jnp.arange(population)
+
+    def member(position):
+        return jnp.where(from_neighbours, neighbours[rows, jnp.minimum(position, size - 1)], position)
+
+    return member(first), member(second)
+
+
+def _make_children(draws: dict[str, Array], x: Array, parent_a: Array, parent_b: Array,
+                   lower: Array, upper: Array, options: MOEADOptions) -> Array:
+    """(P, n) one child per subproblem: SBX+PM of x[a], x[b], or DE/rand/1+PM of
+    x[i], x[a], x[b]. `draws` holds the (P, n) uniforms "spread", "cross",
+    "mutate_r", "mutate" and the (P,) "pick"."""
+    n = x.shape[1]
+    p_m = 1.0 / n if options.p_m is None else options.p_m
+
+    def sbx_child(u, x_i, x_a, x_b):
+        child_1, child_2 = sbx(u["spread"], u["cross"], x_a, x_b, lower, upper, options.eta_c)
+        child = jnp.where(u["pick"] < 0.5, child_1, child_2)                    # one of the two
+        return polynomial_mutation(u["mutate_r"], u["mutate"], child, lower, upper,
+                                   options.eta_m, p_m)
+
+    def de_child(u, x_i, x_a, x_b):
+        child = de_rand_1(u["cross"], x_i, x_a, x_b, lower, upper, options.de_f, options.de_cr)
+        return polynomial_mutation(u["mutate_r"], u["mutate"], child, lower, upper,
+                                   options.eta_m, p_m)
+
+    child = sbx_child if options.variation == "sbx" else de_child
+    return jax.vmap(child)(draws, x, x[parent_a], x[parent_b])
+
+
+def _replacement_choice(improves: Array, order: Array, nr) -> Array:
+    """Of the subproblems a child improves, the first nr in its visiting order.
+
+    Args:
+      improves: (..., P) bool, the child is at least as good as x_j.
+      order: (..., P) int, a random permutation: the child's visiting order.
+      nr: replacement cap.
+
+    Returns:
+      (..., P) bool, the subproblems the child replaces.
+    """
+    visited = jnp.take_along_axis(improves, order, axis=-1)                   # in visiting order
+    taken = visited & (jnp.cumsum(visited, axis=-1) <= nr)
+    return jnp.put_along_axis(jnp.zeros_like(improves), order, taken, axis=-1, inplace=False)
+
+
+def step(state: MOEADState, key: Array, evaluate: Evaluate, lower: Array, upper: Array,
+         options: MOEADOptions) -> MOEADState:
+    """One MOEA/D generation (see the module docstring); P evaluations.
+
+    Args:
+      state: current state (its key is not read).
+      key: PRNG key for this generation.
+      evaluate: the problem.
+      lower, upper: (n,) bounds.
+      options: MOEADOptions.
+
+    Returns:
+      The next state (same generation counter; `run` advances it).
+    """
+    population, n = state.x.shape
+    u = draw_uniforms(key, population, state.x.dtype, pool=1, first=1, second=1, pick=1,
+                      spread=n, cross=n, mutate_r=n, mutate=n, order=population)
+    from_neighbours = u.pop("pool") < options.delta                            # (P,) bool
+    parent_a, parent_b = _choose_parents(u.pop("first"), u.pop("second"), from_neighbours,
+                                         state.neighbours)
+    order = jnp.argsort(u.pop("order"), axis=1)      # (P child, P sub) random visiting orders
+    children = _make_children(u, state.x, parent_a, parent_b, lower, upper, options)  # (P, n)
+    f_children, cv_children = evaluate_population(evaluate, children)           # (P, m), (P,)
+
+    # Zhang & Li 2007 step 2.3 (ideal) and section V-E (nadir = population worst).
+    ideal = jnp.minimum(state.ideal, _finite_min(f_children))                  # (m,)
+    if options.normalise:
+        nadir = jnp.max(jnp.where(jnp.isfinite(state.f), state.f, -jnp.inf), axis=0)
+        scale = nadir - ideal
+        scale = jnp.where(jnp.isfinite(scale) & (scale > 0), scale, 1.0)     # (m,)
+    else:
+        scale = jnp.ones_like(ideal)
+
+    def g(f, weight):
+        return scalarise(f, weight, ideal, scale, options.decomposition, options.theta)
+
+    g_children = g(f_children[:, None, :], state.weights[None, :, :])          # (P child, P sub)
+    g_current = g(state.f, state.weights)                                       # (P,)
+    rows = jnp.arange(population)[:, None]
+    in_neighbourhood = jnp.zeros((population, population), bool).at[rows, state.neighbours].set(True)
+    eligible = jnp.where(from_neighbours[:, None], in_neighbourhood, True)     # (P child, P sub)
+
+    if options.update == "sequential":
+        def apply_child(carry, child):
+            x, f, cv, g_now = carry
+            x_c, f_c, cv_c, g_c, eligible_c, order_c = child
+            improves = eligible_c & ~cdp_better(g_now, cv, g_c, cv_c)           # (P,) bool
+            replace = _replacement_choice(improves, order_c, options.nr)        # (P,) bool
+            x = jnp.where(replace[:, None], x_c, x)
+            f = jnp.where(replace[:, None], f_c, f)
+            cv = jnp.where(replace, cv_c, cv)
+            g_now = jnp.where(replace, g_c, g_now)
+            return (x, f, cv, g_now), None
+
+        (x, f, cv, _), _ = jax.lax.scan(
+            apply_child, (state.x, state.f, state.cv, g_current),
+            (children, f_children, cv_children, g_children, eligible, order))
+    else:
+        cv_matrix = jnp.broadcast_to(cv_children[:, None], g_children.shape)   # (P child, P sub)
+        improves = eligible & ~cdp_better(g_current[None, :], state.cv[None, :], g_children, cv_matrix)
+        chosen = _replacement_choice(improves, order, options.nr)               # (P child, P sub)
+        best, replaced = cdp_best_index(g_children, cv_matrix, chosen, axis=0)  # (P sub,)
+        x = jnp.where(replaced[:, None], children[best], state.x)
+        f = jnp.where(replaced[:, None], f_children[best], state.f)
+        cv = jnp.where(replaced, cv_children[best], state.cv)
+
+    archive = archive_update(state.archive, children, f_children, cv_children)
+    return state._replace(x=x, f=f, cv=cv, ideal=ideal, archive=archive)
+
+
+run = make_run(step)  # run(state, evaluate, lower, upper, generations, options)
+

@@ -1,0 +1,167 @@
+"""NSGA-II with constrained domination (Deb et al. 2002; Deb 2000).
+
+One generation (`step`):
+1. Binary tournaments on the crowded-comparison operator (Deb et al. 2002,
+   section III-C): lower rank wins, then larger crowding distance. The ranks
+   come from constrained non-dominated sorting, so the tournament is Deb
+   2000's constrained tournament: feasible beats infeasible, smaller cv beats
+   larger, and among feasible solutions the Pareto rank decides.
+2. SBX on consecutive winner pairs, then polynomial mutation: P children,
+   evaluated in ONE `evaluate` call.
+3. Elitist survival (section III-C, main loop): parents + children sorted
+   into fronts by constrained domination (section VI-B), fronts filled in
+   order, the last one cut by crowding distance.
+4. The children enter the external archive.
+"""
+from __future__ import annotations
+
+import dataclasses
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+from jax import Array
+
+from ur5jax.optim.archive import Archive, archive_init, archive_update
+from ur5jax.optim.cdp import constrained_domination_matrix
+from ur5jax.optim.common import (
+    Evaluate, as_bounds, draw_uniforms, evaluate_population, make_run, random_index,
+    reference_point_from, register_options, uniform_population)
+from ur5jax.optim.ranking import crowding_distance, pareto_ranks
+from ur5jax.optim.variation import polynomial_mutation, sbx
+
+
+@register_options
+@dataclasses.dataclass(frozen=True)
+class NSGA2Options:
+    """Options of NSGA-II. Static fields (marked) recompile when changed.
+
+    Attributes:
+      archive_capacity: archive slots; None = population size (static, `init`).
+      eta_c: SBX distribution index (Deb et al. 2002, section V: 20).
+      eta_m: polynomial mutation distribution index (20).
+      p_m: per-variable mutation probability; None = 1/n.
+      reference_point: (m,) reference point of the history's hypervolume;
+        None = derived from the initial population (read by `init`).
+    """
+
+    archive_capacity: int | None = dataclasses.field(default=None, metadata={"static": True})
+    eta_c: float = 20.0
+    eta_m: float = 20.0
+    p_m: float | None = None
+    reference_point: object = None
+
+
+class NSGA2State(NamedTuple):
+    """NSGA-II state; P = population, n = variables, m = objectives, C.
+
+    Fields:
+      x: (P, n) population.
+      f: (P, m) objectives.
+      cv: (P,) violations.
+      rank: (P,) int32 constrained non-domination rank (0 = best front).
+      crowding: (P,) crowding distance within its front.
+      archive: the external archive (capacity C).
+      reference_point: (m,) reference point of the history's hypervolume.
+      key: PRNG key, split once per generation by `run`.
+      generation: () int32, generations done.
+    """
+
+    x: Array
+    f: Array
+    cv: Array
+    rank: Array
+    crowding: Array
+    archive: Archive
+    reference_point: Array
+    key: Array
+    generation: Array
+
+
+def _init(key: Array, evaluate: Evaluate, lower, upper, population: int,
+          options: NSGA2Options) -> NSGA2State:
+    """Initial NSGA-II state: uniform random population, evaluated and ranked.
+
+    Args:
+      key: PRNG key (raw uint32 or typed).
+      evaluate: x (P, n) -> (f (P, m), cv (P,)).
+      lower, upper: (n,) bounds.
+      population: P (static).
+      options: NSGA2Options.
+
+    Returns:
+      NSGA2State at generation 0.
+    """
+    lower, upper = as_bounds(lower, upper)
+    key_x, key_state = jax.random.split(key)
+    x = uniform_population(key_x, lower, upper, population)                   # (P, n)
+    f, cv = evaluate_population(evaluate, x)
+    rank = pareto_ranks(constrained_domination_matrix(f, cv))                  # (P,)
+    capacity = options.archive_capacity or population
+    archive = archive_update(archive_init(capacity, x.shape[1], f.shape[1], x.dtype), x, f, cv)
+    return NSGA2State(
+        x=x, f=f, cv=cv, rank=rank, crowding=crowding_distance(f, rank), archive=archive,
+        reference_point=reference_point_from(f, options.reference_point), key=key_state,
+        generation=jnp.zeros((), jnp.int32))
+
+
+init = jax.jit(_init, static_argnames=("evaluate", "population"))
+
+
+def _tournament(u_a: Array, u_b: Array, rank: Array, crowding: Array) -> Array:
+    """Winners of binary tournaments on (rank, -crowding), (k,) int32.
+
+    Deb et al. 2002 crowded comparison: i beats j if rank_i < rank_j, or the
+    ranks are equal and crowding_i > crowding_j; a full tie goes to the first.
+    """
+    population = rank.shape[0]
+    a = random_index(u_a, population)
+    b = random_index(u_b, population)
+    b_wins = (rank[b] < rank[a]) | ((rank[b] == rank[a]) & (crowding[b] > crowding[a]))
+    return jnp.where(b_wins, b, a)
+
+
+def step(state: NSGA2State, key: Array, evaluate: Evaluate, lower: Array, upper: Array,
+         options: NSGA2Options) -> NSGA2State:
+    """One NSGA-II generation (see the module docstring); P evaluations.
+
+    Args:
+      state: current state (its key is not read).
+      key: PRNG key for this generation.
+      evaluate: the problem.
+      lower, upper: (n,) bounds.
+      options: NSGA2Options.
+
+    Returns:
+      The next state (same generation counter; `run` advances it).
+    """
+    population, n = state.x.shape
+    pairs = (population + 1) // 2
+    p_m = 1.0 / n if options.p_m is None else options.p_m
+    u = draw_uniforms(key, pairs, state.x.dtype, a1=1, b1=1, a2=1, b2=1, spread=n, cross=n,
+                      mutate_r=2 * n, mutate=2 * n)
+    parent_1 = _tournament(u["a1"], u["b1"], state.rank, state.crowding)       # (pairs,)
+    parent_2 = _tournament(u["a2"], u["b2"], state.rank, state.crowding)
+
+    def pair_children(u, x_1, x_2):
+        child_1, child_2 = sbx(u["spread"], u["cross"], x_1, x_2, lower, upper, options.eta_c)
+        mutate = lambda r, m, c: polynomial_mutation(r, m, c, lower, upper, options.eta_m, p_m)
+        return jnp.stack([mutate(u["mutate_r"][:n], u["mutate"][:n], child_1),
+                          mutate(u["mutate_r"][n:], u["mutate"][n:], child_2)])
+
+    children = jax.vmap(pair_children)(u, state.x[parent_1], state.x[parent_2])  # (pairs, 2, n)
+    children = children.reshape(2 * pairs, n)[:population]                        # (P, n)
+    f_children, cv_children = evaluate_population(evaluate, children)
+
+    x = jnp.concatenate([state.x, children])                                   # (2P, n)
+    f = jnp.concatenate([state.f, f_children])                                 # (2P, m)
+    cv = jnp.concatenate([state.cv, cv_children])                              # (2P,)
+    rank = pareto_ranks(constrained_domination_matrix(f, cv), needed=population)
+    crowding = crowding_distance(f, rank)
+    survivors = jnp.lexsort((-crowding, rank))[:population]                    # (P,)
+    archive = archive_update(state.archive, children, f_children, cv_children)
+    return state._replace(x=x[survivors], f=f[survivors], cv=cv[survivors],
+                          rank=rank[survivors], crowding=crowding[survivors], archive=archive)
+
+
+run = make_run(step)  # run(state, evaluate, lower, upper, generations, options)
