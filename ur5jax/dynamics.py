@@ -1,0 +1,118 @@
+"""Inverse dynamics: joint torques tau = M(q) qdd + C(q, qd) qd + G(q).
+
+The thesis derives the torques by Lagrange (2-21)..(2-30); any correct method gives the
+same numbers.  Two backends, both built from the same MjModel (SPEC.md section 4):
+
+- `rnea`: recursive Newton-Euler (Luh, Walker and Paul 1980; Featherstone, "Rigid Body
+  Dynamics Algorithms", 2008, ch. 5) over the serial chain of robot.py, unrolled over the
+  joints, pure JAX.  The default: ~50x faster than MJX on XLA:CPU.
+- `mjx`: `mujoco.mjx.inverse` (general MJCF).  It returns M qacc + bias - passive -
+  constraint; the model has no contacts, limits or passive forces, so this is the
+  rigid-body torque (plus armature qdd + damping qd, which rnea adds the same way).
+"""
+
+from __future__ import annotations
+
+import functools
+import jax
+import jax.numpy as jnp
+import mujoco
+
+from ur5jax.kinematics import axis_rotation
+from ur5jax.robot import Robot
+
+BACKENDS = ("rnea", "mjx")
+
+
+def _rnea(robot: Robot, q, qd, qdd):
+    """Newton-Euler for one state (dof,) each -> tau (dof,) in N m.
+
+    Forward pass (body frames, Featherstone 2008 Table 5.1, in 3-vector form):
+      w_i  = R_i^T w_{i-1} + s_i qd_i
+      dw_i = R_i^T dw_{i-1} + s_i qdd_i + (R_i^T w_{i-1}) x s_i qd_i
+      a_i  = R_i^T (a_{i-1} + dw_{i-1} x p_i + w_{i-1} x (w_{i-1} x p_i)),  a_{-1} = -g
+      F_i  = m_i (a_i + dw_i x c_i + w_i x (w_i x c_i))
+      N_i  = I_i dw_i + w_i x (I_i w_i)
+    Backward pass:
+      f_i = F_i + R_{i+1} f_{i+1}
+      n_i = N_i + c_i x F_i + R_{i+1} n_{i+1} + p_{i+1} x (R_{i+1} f_{i+1})
+      tau_i = s_i . n_i + armature_i qdd_i + damping_i qd_i
+    with R_i, p_i the pose of body i in body i-1, s_i its joint axis, c_i its COM and I_i
+    its inertia about the COM.
+    """
+    dof = robot.dof
+    dtype = jnp.result_type(q, robot.mass)
+    w = jnp.zeros(3, dtype)
+    dw = jnp.zeros(3, dtype)
+    acc = -robot.gravity.astype(dtype)
+    rots, forces, moments = [], [], []
+    for i in range(dof):  # forward: velocities and accelerations, base to tip
+        rot = robot.body_rot[i] @ axis_rotation(robot.joint_axis[i], q[i])  # parent <- body i
+        p = robot.body_pos[i]
+        axis = robot.joint_axis[i]
+        acc = rot.T @ (acc + jnp.cross(dw, p) + jnp.cross(w, jnp.cross(w, p)))
+        w_in = rot.T @ w
+        w = w_in + axis * qd[i]
+        dw = rot.T @ dw + axis * qdd[i] + jnp.cross(w_in, axis * qd[i])
+        c = robot.com[i]
+        inertia = robot.inertia[i]
+        forces.append(robot.mass[i] * (acc + jnp.cross(dw, c) + jnp.cross(w, jnp.cross(w, c))))
+        moments.append(inertia @ dw + jnp.cross(w, inertia @ w))
+        rots.append(rot)
+    f = jnp.zeros(3, dtype)
+    n = jnp.zeros(3, dtype)
+    tau = [None] * dof
+    for i in reversed(range(dof)):  # backward: forces, tip to base
+        if i + 1 < dof:
+            f_child = rots[i + 1] @ f
+            n = rots[i + 1] @ n + jnp.cross(robot.body_pos[i + 1], f_child)
+            f = f_child
+        n = n + moments[i] + jnp.cross(robot.com[i], forces[i])
+        f = f + forces[i]
+        tau[i] = robot.joint_axis[i] @ n
+    return jnp.stack(tau) + robot.armature * qdd + robot.damping * qd
+
+
+_MJX_MODELS: dict = {}
+
+
+def _mjx_model(mj_model: mujoco.MjModel, x64: bool):
+    """mjx.put_model once per (MjModel, precision); mjx is imported lazily (seconds)."""
+    key = (id(mj_model), x64)
+    if key not in _MJX_MODELS:
+        from mujoco import mjx
+
+        with jax.ensure_compile_time_eval():  # concrete arrays even when first called under jit
+            _MJX_MODELS[key] = (mj_model, mjx.put_model(mj_model))  # keeps mj_model alive
+    return _MJX_MODELS[key][1]
+
+
+def _mjx_inverse(robot: Robot, q, qd, qdd):
+    from mujoco import mjx
+
+    model = _mjx_model(robot.mj_model, bool(jax.config.jax_enable_x64))
+    data = mjx.make_data(model)
+    dtype = data.qpos.dtype
+    data = data.replace(qpos=q.astype(dtype), qvel=qd.astype(dtype), qacc=qdd.astype(dtype))
+    return mjx.inverse(model, data).qfrc_inverse.astype(q.dtype)
+
+
+def inverse_dynamics(robot: Robot, q, qd, qdd, backend: str = "rnea") -> jax.Array:
+    """Joint torques (..., dof) in N m of states q, qd, qdd (..., dof) (rad, rad/s, rad/s^2).
+
+    tau = M(q) qdd + C(q, qd) qd + G(q), thesis (2-21)..(2-30).  `backend` is "rnea"
+    (default, recursive Newton-Euler) or "mjx" (mujoco.mjx.inverse); they agree to 1e-9 N m
+    in float64.
+    """
+    if backend not in BACKENDS:
+        raise ValueError(f"unknown dynamics backend {backend!r}; choose one of {BACKENDS}")
+    q, qd, qdd = jnp.broadcast_arrays(jnp.asarray(q), jnp.asarray(qd), jnp.asarray(qdd))
+    lead = q.shape[:-1]
+    flat = [x.reshape(-1, robot.dof) for x in (q, qd, qdd)]
+    return _inverse_dynamics_flat(robot, *flat, backend=backend).reshape(lead + (robot.dof,))
+
+
+@functools.partial(jax.jit, static_argnames="backend")
+def _inverse_dynamics_flat(robot, q, qd, qdd, backend):
+    kernel = _rnea if backend == "rnea" else _mjx_inverse
+    return jax.vmap(lambda a, b, c: kernel(robot, a, b, c))(q, qd, qdd)
