@@ -8,13 +8,8 @@ import pytest
 from ur5jax import collision
 
 
-@pytest.fixture
-def x64():
-    """Enable float64 for one test and restore the previous setting afterwards."""
-    previous = jax.config.read("jax_enable_x64")
-    jax.config.update("jax_enable_x64", True)
-    yield
-    jax.config.update("jax_enable_x64", previous)
+# float64 comes from tests/conftest.py (jax_enable_x64 for the whole session); the
+# float32 cases pass float32 arrays explicitly.
 
 
 distance = jax.jit(collision.capsule_sphere_distance)
@@ -38,9 +33,10 @@ def random_pairs(seed, count):
     return a, b, rng.uniform(0.02, 0.1, count), centre, rng.uniform(0.05, 0.4, count)
 
 
-def test_matches_brute_force_minimum(x64):
+def test_matches_brute_force_minimum():
     a, b, r_link, centre, r_sphere = random_pairs(0, 200)
     got = jax.vmap(distance)(a, b, r_link, centre, r_sphere)
+    assert got.dtype == jnp.float64  # the 1e-12 slack below needs float64
     for i in range(len(a)):
         want = brute_force_distance(a[i], b[i], r_link[i], centre[i], r_sphere[i])
         spacing = np.linalg.norm(b[i] - a[i]) / (BRUTE_FORCE_SAMPLES - 1)
@@ -93,7 +89,7 @@ GRADIENT_CASES = {
 
 @pytest.mark.parametrize("dtype", [np.float32, np.float64])
 @pytest.mark.parametrize("case", GRADIENT_CASES)
-def test_gradients_are_finite_everywhere(x64, case, dtype):
+def test_gradients_are_finite_everywhere(case, dtype):
     a, b, centre = (np.asarray(v, dtype) for v in GRADIENT_CASES[case])
     grads = grad_all(a, b, dtype(0.05), centre, dtype(0.2))
     for g in grads:
@@ -101,7 +97,7 @@ def test_gradients_are_finite_everywhere(x64, case, dtype):
     assert grads[2] == -1.0 and grads[4] == -1.0  # d/dr_link = d/dr_sphere = -1
 
 
-def test_gradient_matches_finite_differences_and_is_a_unit_direction(x64):
+def test_gradient_matches_finite_differences_and_is_a_unit_direction():
     a, b, r_link, centre, r_sphere = random_pairs(1, 20)
     eps = 1e-6
     for i in range(len(a)):
@@ -196,8 +192,9 @@ def test_floor_depth():
     )
 
 
-def test_eager_jit_vmap_agree():
-    seg_a, seg_b, r_link, centres, radii = capsules_and_spheres(5)
+@pytest.mark.parametrize("dtype, tolerance", [(np.float64, 1e-12), (np.float32, 1e-6)])
+def test_eager_jit_vmap_agree(dtype, tolerance):
+    seg_a, seg_b, r_link, centres, radii = (v.astype(dtype) for v in capsules_and_spheres(5))
     mask = np.array([True, True, False, True, True])
     poses = np.stack([seg_a, seg_a + 0.1, seg_a - 0.1]), np.stack([seg_b, seg_b + 0.1, seg_b - 0.1])  # (T, L, 3)
     fn = lambda a, b: (
@@ -210,5 +207,6 @@ def test_eager_jit_vmap_agree():
         eager = fn(poses[0][t], poses[1][t])
         jitted = jax.jit(fn)(poses[0][t], poses[1][t])
         for e, j, v in zip(eager, jitted, batched):
-            np.testing.assert_allclose(j, e, rtol=1e-6, atol=1e-7)
-            np.testing.assert_allclose(v[t], e, rtol=1e-6, atol=1e-7)
+            assert e.dtype == j.dtype == v.dtype == dtype
+            np.testing.assert_allclose(j, e, rtol=tolerance, atol=tolerance)
+            np.testing.assert_allclose(v[t], e, rtol=tolerance, atol=tolerance)

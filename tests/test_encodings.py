@@ -147,6 +147,18 @@ def test_incremental_initial_guess_is_clipped_to_dq_max():
     np.testing.assert_allclose(x[:6], np.clip((Q_GOAL - Q_START) / 2, -0.5, 0.5), rtol=1e-6)
 
 
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+@pytest.mark.parametrize("name", encodings.ENCODINGS)
+def test_dtype_follows_the_scene(name, dtype):
+    fixed = fixed_path().astype(dtype) if name == "two_layer" else None
+    encoding = encodings.make_encoding(name, N, Q_START.astype(dtype), Q_GOAL.astype(dtype), fixed_waypoints=fixed)
+    for leaf in jax.tree.leaves(encoding):
+        assert leaf.dtype == dtype
+    x = encodings.initial_guess(encoding, 2.0)
+    waypoints, intervals = encodings.decode(encoding, x)
+    assert x.dtype == waypoints.dtype == intervals.dtype == dtype
+
+
 @pytest.mark.parametrize("name", encodings.ENCODINGS)
 def test_jit_and_vmap_over_population(name):
     encoding = build(name)

@@ -13,13 +13,8 @@ evaluate = jax.jit(spline.evaluate)
 segment_coefficients = jax.jit(spline.segment_coefficients)
 
 
-@pytest.fixture
-def x64():
-    """Enable float64 for one test and restore the previous setting afterwards."""
-    previous = jax.config.read("jax_enable_x64")
-    jax.config.update("jax_enable_x64", True)
-    yield
-    jax.config.update("jax_enable_x64", previous)
+# float64 comes from tests/conftest.py (jax_enable_x64 for the whole session); the
+# float32 cases pass float32 arrays explicitly.
 
 
 def random_path(seed, n_waypoints=7, dof=6, h_low=0.01, h_high=2.0):
@@ -89,7 +84,7 @@ def test_interpolates_waypoints_and_clamped_ends(k):
     np.testing.assert_allclose(s.t[-1], intervals.sum(), rtol=1e-6)
 
 
-def test_c2_continuity_at_interior_knots(x64):
+def test_c2_continuity_at_interior_knots():
     waypoints, intervals = random_path(2, n_waypoints=9)
     coefficients = np.asarray(segment_coefficients(waypoints, intervals))  # (N+1, 4, D)
     a, b, c, d = (coefficients[:, i] for i in range(4))  # (N+1, D)
@@ -103,15 +98,16 @@ def test_c2_continuity_at_interior_knots(x64):
 
 
 @pytest.mark.parametrize("seed", [3, 4])
-def test_matches_dense_moment_reference(x64, seed):
+def test_matches_dense_moment_reference(seed):
     waypoints, intervals = random_path(seed, n_waypoints=11)
     s = sample(waypoints, intervals, 5)
+    assert s.q.dtype == jnp.float64  # the tolerance below needs float64
     q, qd, qdd = reference_spline(waypoints, intervals, np.asarray(s.t))
     for name, got, want in [("q", s.q, q), ("qd", s.qd, qd), ("qdd", s.qdd, qdd)]:
         np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-9 * np.abs(want).max(), err_msg=name)
 
 
-def test_no_intermediate_waypoints_is_one_clamped_cubic(x64):
+def test_no_intermediate_waypoints_is_one_clamped_cubic():
     waypoints = np.array([[0.0, 1.0], [1.0, -1.0]])  # (2, 2): start and goal only
     intervals = np.array([2.0])
     s = sample(waypoints, intervals, 4)
@@ -120,7 +116,7 @@ def test_no_intermediate_waypoints_is_one_clamped_cubic(x64):
     np.testing.assert_allclose(s.q, waypoints[0] + np.outer(smooth_step, waypoints[1] - waypoints[0]), atol=1e-12)
 
 
-def test_derivatives_match_finite_differences(x64):
+def test_derivatives_match_finite_differences():
     waypoints, intervals = random_path(5, h_low=0.2)
     k = 400
     s = sample(waypoints, intervals, k)
@@ -135,7 +131,7 @@ def test_derivatives_match_finite_differences(x64):
     assert np.abs(fd_qdd - qdd[inner]).max() < 1e-4 * np.abs(qdd).max()
 
 
-def test_trapezoid_weights_integrate_polynomials(x64):
+def test_trapezoid_weights_integrate_polynomials():
     waypoints, intervals = random_path(6)
     s = sample(waypoints, intervals, 6)
     t, w = np.asarray(s.t), np.asarray(s.weights)
@@ -147,7 +143,7 @@ def test_trapezoid_weights_integrate_polynomials(x64):
     np.testing.assert_allclose(np.sum(w * t**2), total**3 / 3 + np.sum(dt**3) / 6, rtol=1e-12)
 
 
-def test_trapezoid_of_velocity_has_the_exact_euler_maclaurin_error(x64):
+def test_trapezoid_of_velocity_has_the_exact_euler_maclaurin_error():
     """Trapezoid of qd over segment j = q_{j+1} - q_j + dt^2 / 12 (qdd(t_{j+1}) - qdd(t_j)).
 
     qd is quadratic on a segment, so the Euler-Maclaurin series stops after its first
@@ -190,7 +186,7 @@ def test_evaluate_matches_sample_and_clamps():
     # to ~100 eps of each field's scale; accuracy itself is the float64 comparison below.
     [(np.float64, 1e-12), (np.float32, 1e-5)],
 )
-def test_eager_jit_vmap_agree(x64, dtype, tolerance):
+def test_eager_jit_vmap_agree(dtype, tolerance):
     batch = [random_path(10 + i, h_low=0.1) for i in range(3)]
     waypoints = np.stack([b[0] for b in batch]).astype(dtype)  # (B, N+2, D)
     intervals = np.stack([b[1] for b in batch]).astype(dtype)  # (B, N+1)
@@ -208,7 +204,7 @@ def test_eager_jit_vmap_agree(x64, dtype, tolerance):
             np.testing.assert_allclose(getattr(batched, field)[i], want, rtol=0, atol=atol, err_msg=field)
 
 
-def test_float32_stays_float32_and_agrees_with_float64(x64):
+def test_float32_stays_float32_and_agrees_with_float64():
     waypoints, intervals = random_path(11, h_low=0.05)
     s64 = sample(waypoints, intervals, 8)
     s32 = sample(waypoints.astype(np.float32), intervals.astype(np.float32), 8)
@@ -225,9 +221,10 @@ def smooth_cost(waypoints, intervals):
     return jnp.sum(s.weights * jnp.sum(s.qdd**2 + s.qd**2 + s.q**2, axis=1))
 
 
-def test_grad_matches_central_differences(x64):
+def test_grad_matches_central_differences():
     waypoints, intervals = random_path(12, n_waypoints=4, h_low=0.3)
     grad_w, grad_h = jax.jit(jax.grad(smooth_cost, argnums=(0, 1)))(waypoints, intervals)
+    assert grad_w.dtype == grad_h.dtype == jnp.float64  # central differences need float64
     assert np.all(np.isfinite(grad_w)) and np.all(np.isfinite(grad_h))
     eps = 1e-6
     for index in [(0, 0), (2, 3), (5, 5)]:  # start (constant for the optimiser, still differentiable)

@@ -111,7 +111,8 @@ def make_encoding(
         h_min, h_max: bounds on each interval in s (SPEC: 0.01, 2.0).
 
     Returns:
-        The Encoding, with lower/upper of shape (n,) laid out like x:
+        The Encoding, all arrays in the floating dtype of the inputs (default float for
+        integers), with lower/upper of shape (n,) laid out like x:
         D N waypoint (or increment) entries, waypoint-major, then the N+1 intervals.
     """
     if name not in ENCODINGS:
@@ -119,7 +120,8 @@ def make_encoding(
     n_waypoints = int(n_waypoints)
     if n_waypoints < 0:
         raise ValueError(f"n_waypoints must be >= 0, got {n_waypoints}")
-    q_start, q_goal = jnp.asarray(q_start), jnp.asarray(q_goal)
+    dtype = jnp.result_type(q_start, q_goal, *([] if fixed_waypoints is None else [fixed_waypoints]), float)
+    q_start, q_goal = jnp.asarray(q_start, dtype), jnp.asarray(q_goal, dtype)
     if q_start.ndim != 1 or q_goal.shape != q_start.shape:
         raise ValueError(f"q_start and q_goal must be (D,) vectors, got {q_start.shape} and {q_goal.shape}")
     dof = q_start.shape[0]
@@ -129,7 +131,7 @@ def make_encoding(
     if name == "two_layer":
         if fixed_waypoints is None:
             raise ValueError("the two_layer encoding needs fixed_waypoints of shape (N, D)")
-        fixed_waypoints = jnp.asarray(fixed_waypoints)
+        fixed_waypoints = jnp.asarray(fixed_waypoints, dtype)
         if fixed_waypoints.shape != (n_waypoints, dof):
             raise ValueError(f"fixed_waypoints must have shape ({n_waypoints}, {dof}), got {fixed_waypoints.shape}")
         lower_q = upper_q = np.zeros(0)
@@ -155,8 +157,8 @@ def make_encoding(
         q_start=q_start,
         q_goal=q_goal,
         fixed_waypoints=fixed_waypoints,
-        lower=jnp.asarray(lower),
-        upper=jnp.asarray(upper),
+        lower=jnp.asarray(lower, dtype),
+        upper=jnp.asarray(upper, dtype),
     )
 
 
@@ -263,10 +265,7 @@ def initial_guess(encoding: Encoding, duration):
     """
     n = encoding.n_waypoints
     if encoding.name == "two_layer":
-        dtype = jnp.result_type(encoding.q_start, encoding.fixed_waypoints)
-        waypoints = jnp.concatenate(
-            [encoding.q_start[None], encoding.fixed_waypoints, encoding.q_goal[None]]
-        ).astype(dtype)  # (N+2, D)
+        waypoints = jnp.concatenate([encoding.q_start[None], encoding.fixed_waypoints, encoding.q_goal[None]])  # (N+2, D)
     else:
         waypoints, _ = straight_line(encoding.q_start, encoding.q_goal, n, duration)
     lengths = jnp.linalg.norm(waypoints[1:] - waypoints[:-1], axis=1)  # (N+1,)
