@@ -30,16 +30,20 @@ interior knots k = 1..N gives the tridiagonal system for the unknown velocities
 
 strictly diagonally dominant for h > 0, so it is solved without pivoting by the Thomas
 algorithm (a forward and a backward ``lax.scan``). Measured on the 2-core CPU of this
-project (jax 0.10.2, float32, vmap over a batch of 10^4 paths, N = 27, D = 6):
+project (jax 0.10.2, float32, vmap over a batch of 10^4 paths, N = 27, D = 6, best of 5;
+two runs, the second with other jobs on the machine):
 
-    solver                              solve    solve + grad
-    Thomas, lax.scan (used here)        6.7 ms      58 ms
-    Thomas, Python-unrolled             9.8 ms      64 ms
-    lax.linalg.tridiagonal_solve        8.4 ms      54 ms
-    dense jnp.linalg.solve (N x N)     76   ms     166 ms
+    solver                              solve (ms)    solve + grad (ms)
+    Thomas, lax.scan (used here)        6.7 / 12.4      58 / 135
+    Thomas, Python-unrolled             9.8 / 14.5      64 /  61
+    lax.linalg.tridiagonal_solve        8.4 / 12.7      54 /  72
+    dense jnp.linalg.solve (N x N)       76 / 96       166 / 211
 
-The scan is as fast as LAPACK's gtsv, compiles small, is pure JAX on every backend
-and differentiates by ordinary autodiff with respect to both waypoints and intervals.
+The three tridiagonal solvers are level within the noise and the dense solve is 6-10x
+slower; the whole `sample` (K = 8) costs several times the solve, so the choice is about
+the rest: the scan compiles small (unlike the unrolled loop), is pure JAX on every
+backend and differentiates by ordinary autodiff with respect to both waypoints and
+intervals (no reliance on gtsv's differentiation rules).
 
 Relation to the thesis: its velocity (4-3), vc_j = (q_{j+1} - q_j) / h_j, is one value
 per segment, i.e. the K = 1 limit of the sampling below with the chord slope in place of
