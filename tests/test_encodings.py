@@ -30,7 +30,9 @@ def random_path(seed, n=N):
     return np.vstack([Q_START, inner, Q_GOAL]), rng.uniform(0.05, 1.5, n + 1)
 
 
-@pytest.mark.parametrize("name, n_variables", [("direct", 6 * N + N + 1), ("incremental", 6 * N + N + 1), ("two_layer", N + 1)])
+@pytest.mark.parametrize(
+    "name, n_variables", [("direct", 6 * N + N + 1), ("incremental", 6 * N + N + 1), ("two_layer", N + 1)]
+)
 def test_bounds_layout(name, n_variables):
     encoding = build(name, h_min=0.02, h_max=1.5)
     assert encoding.n_variables == n_variables

@@ -185,11 +185,13 @@ def decode(encoding: Encoding, x):
         inner = encoding.q_start + jnp.cumsum(x[:n_q].reshape(n, dof), axis=0)  # (N, D) q^k = q^0 + sum dq
     else:
         inner = encoding.fixed_waypoints  # (N, D)
-    dtype = jnp.result_type(x, encoding.q_start)
-    waypoints = jnp.concatenate(
-        [encoding.q_start[None].astype(dtype), jnp.asarray(inner, dtype), encoding.q_goal[None].astype(dtype)]
-    )  # (N+2, D)
-    return waypoints, intervals
+    return _with_ends(encoding, inner, jnp.result_type(x, encoding.q_start)), intervals
+
+
+def _with_ends(encoding: Encoding, inner, dtype):
+    """(N, D) intermediate waypoints -> (N+2, D) with the start and goal rows added."""
+    start, goal = encoding.q_start[None].astype(dtype), encoding.q_goal[None].astype(dtype)  # (1, D)
+    return jnp.concatenate([start, jnp.asarray(inner, dtype), goal])  # (N+2, D)
 
 
 def encode(encoding: Encoding, waypoints, intervals):
@@ -265,7 +267,7 @@ def initial_guess(encoding: Encoding, duration):
     """
     n = encoding.n_waypoints
     if encoding.name == "two_layer":
-        waypoints = jnp.concatenate([encoding.q_start[None], encoding.fixed_waypoints, encoding.q_goal[None]])  # (N+2, D)
+        waypoints = _with_ends(encoding, encoding.fixed_waypoints, encoding.q_start.dtype)  # (N+2, D)
     else:
         waypoints, _ = straight_line(encoding.q_start, encoding.q_goal, n, duration)
     lengths = jnp.linalg.norm(waypoints[1:] - waypoints[:-1], axis=1)  # (N+1,)
