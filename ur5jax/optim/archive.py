@@ -3,19 +3,23 @@
 The archive is a pytree of arrays of static size plus a validity mask, so it
 lives inside `jax.lax.scan` and can be checkpointed. Entries are feasible
 (cv == 0), mutually non-dominated (Pareto, minimisation) and distinct in f.
-When more candidates qualify than there are slots, the ones with the largest
-crowding distance (Deb et al. 2002, section III-B) are kept, which keeps the
-extremes (infinite crowding) and spreads the rest.
+When more candidates qualify than there are slots, the most crowded entry is
+removed one at a time, crowding distances (Deb et al. 2002, section III-B)
+recomputed after each removal, until the rest fit. This keeps the extremes
+(infinite crowding) and spreads the rest much more evenly than cutting by a
+single crowding computation, which removes whole clusters at once and leaves
+gaps (the same remedy as Kukkonen & Deb 2006, "Improved pruning of
+non-dominated solutions based on crowding distance").
 """
 from __future__ import annotations
 
 from typing import NamedTuple
 
+import jax
 import jax.numpy as jnp
 from jax import Array
 
 from ur5jax.optim.cdp import dominates
-from ur5jax.optim.ranking import crowding_distance
 
 
 class Archive(NamedTuple):
@@ -67,6 +71,55 @@ def archive_update(archive: Archive, x: Array, f: Array, cv: Array) -> Archive:
     same = jnp.all(all_f[:, None, :] == all_f[None, :, :], axis=-1)
     duplicate = jnp.any(same & pair & earlier, axis=0)
     keep = usable & ~dominated & ~duplicate                                    # (C+P,) bool
-    crowding = crowding_distance(all_f, jnp.where(keep, 0, 1))                 # (C+P,)
-    order = jnp.lexsort((-crowding, ~keep))[:capacity]                         # kept first
+    keep = prune_by_crowding(all_f, keep, capacity)
+    order = jnp.argsort(~keep, stable=True)[:capacity]                          # kept first
     return Archive(x=all_x[order], f=all_f[order], valid=keep[order])
+
+
+def prune_by_crowding(f: Array, keep: Array, capacity: int) -> Array:
+    """Drop the most crowded kept point, one at a time, until `capacity` remain.
+
+    Crowding distance as Deb et al. 2002 (section III-B) over the kept points
+    (one front): per objective, boundary points get infinity and interior ones
+    (f[next] - f[prev]) / (f_max - f_min) of their kept neighbours. Removing a
+    point does not change the sorted order of the others, so every objective
+    is sorted once and each round only finds the kept neighbours again
+    (a cumulative max/min over the sorted order, O(N m)). Ties go to the
+    lower index.
+
+    Args:
+      f: (N, m) objectives of mutually non-dominated points.
+      keep: (N,) bool, the points kept so far.
+      capacity: how many may stay.
+
+    Returns:
+      (N,) bool, a subset of `keep` of size min(capacity, sum(keep)).
+    """
+    n, m = f.shape
+    orders = jnp.argsort(f, axis=0, stable=True)                              # (N, m)
+    sorted_f = jnp.take_along_axis(f, orders, axis=0)                          # (N, m)
+    positions = jnp.arange(n)[:, None]
+
+    def crowding(keep):
+        kept = keep[orders]                                                    # (N, m) sorted
+        previous = jax.lax.cummax(jnp.where(kept, positions, -1), axis=0)
+        previous = jnp.concatenate([jnp.full((1, m), -1), previous[:-1]])       # strictly before
+        following = jax.lax.cummin(jnp.where(kept, positions, n), axis=0, reverse=True)
+        following = jnp.concatenate([following[1:], jnp.full((1, m), n)])       # strictly after
+        low = jnp.min(jnp.where(kept, sorted_f, jnp.inf), axis=0)              # (m,)
+        high = jnp.max(jnp.where(kept, sorted_f, -jnp.inf), axis=0)
+        span = jnp.where(high > low, high - low, 1.0)
+        gap = (jnp.take_along_axis(sorted_f, jnp.clip(following, 0, n - 1), axis=0)
+               - jnp.take_along_axis(sorted_f, jnp.clip(previous, 0, n - 1), axis=0)) / span
+        boundary = (previous < 0) | (following >= n)
+        contribution = jnp.where(boundary, jnp.inf, jnp.where(high > low, gap, 0.0))
+        per_point = jnp.zeros((n, m), f.dtype).at[orders, jnp.arange(m)].set(contribution)
+        return jnp.where(keep, jnp.sum(per_point, axis=1), jnp.inf)            # (N,)
+
+    def too_many(keep):
+        return jnp.sum(keep) > capacity
+
+    def drop_most_crowded(keep):
+        return keep.at[jnp.argmin(crowding(keep))].set(False)
+
+    return jax.lax.while_loop(too_many, drop_most_crowded, keep)

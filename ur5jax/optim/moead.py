@@ -16,8 +16,9 @@ One generation (`step`):
    2009, step 2.2). All P children come from the population at the start of
    the generation, so they are evaluated in ONE `evaluate` call.
 3. Update the ideal point with the children (Zhang & Li 2007, step 2.3);
-   the nadir estimate is the current population's worst value per objective
-   (Zhang & Li 2007, section V-E); objectives are normalised by both.
+   the nadir estimate is the archive's worst value per objective (see
+   `_nadir` for why not the population's, as Zhang & Li 2007 section V-E);
+   objectives are normalised by both.
 4. Replacement (Li & Zhang 2009, step 2.4), child y of subproblem i visits the
    members j of its pool in random order and takes the place of x_j when y is
    at least as good under CDP on g(. | w_j), at most nr times. Two variants:
@@ -203,6 +204,25 @@ def _finite_min(f: Array) -> Array:
     return jnp.min(jnp.where(jnp.isfinite(f), f, jnp.inf), axis=0)
 
 
+def _nadir(state: MOEADState) -> Array:
+    """(m,) nadir estimate: the worst value per objective over the archive (the
+    feasible non-dominated front found so far); the population's worst while
+    the archive is empty.
+
+    Zhang & Li 2007 (section V-E) take the population's worst. That estimate
+    feeds back on itself: once the population loses a stretch of the front
+    (e.g. the far pieces of ZDT3's disconnected front), the nadir shrinks, the
+    normalisation maps the rest onto all the weights and the lost stretch
+    scores badly for every subproblem, so it never returns. The archive keeps
+    its extreme points (infinite crowding), so its worst values only move
+    when the front found moves.
+    """
+    finite_population = jnp.where(jnp.isfinite(state.f), state.f, -jnp.inf)
+    archived = jnp.where(state.archive.valid[:, None], state.archive.f, -jnp.inf)
+    return jnp.where(jnp.any(state.archive.valid), jnp.max(archived, axis=0),
+                     jnp.max(finite_population, axis=0))
+
+
 def _init(key: Array, evaluate: Evaluate, lower, upper, population: int,
           options: MOEADOptions) -> MOEADState:
     """Initial MOEA/D state: uniform random population, evaluated once.
@@ -304,6 +324,62 @@ def _replacement_choice(improves: Array, order: Array, nr) -> Array:
     return jnp.put_along_axis(jnp.zeros_like(improves), order, taken, axis=-1, inplace=False)
 
 
+def sequential_replacement(g_current: Array, cv_current: Array, g_children: Array,
+                           cv_children: Array, eligible: Array, order: Array, nr) -> Array:
+    """Children applied one after another (Li & Zhang 2009, step 2.4), by lax.scan.
+
+    Child c (c = 0, 1, ...) visits the subproblems j of its pool in its random
+    order and replaces x_j where it is at least as good under CDP (Deb 2000)
+    on g(. | w_j) as whatever x_j is by then (possibly an earlier child), at
+    most nr times.
+
+    Args:
+      g_current: (P,) g of each subproblem's current solution under its weight.
+      cv_current: (P,) their violations.
+      g_children: (P child, P sub) g of every child under every weight.
+      cv_children: (P child,) the children's violations.
+      eligible: (P child, P sub) bool, subproblem j is in child c's pool.
+      order: (P child, P sub) int, each child's visiting order (a permutation).
+      nr: replacement cap per child.
+
+    Returns:
+      (P sub,) int32: the child that holds subproblem j at the end, -1 = none.
+    """
+    population = g_current.shape[0]
+
+    def apply_child(carry, child):
+        source, g_now, cv_now = carry
+        index, g_c, cv_c, eligible_c, order_c = child
+        improves = eligible_c & ~cdp_better(g_now, cv_now, g_c, cv_c)          # (P,) bool
+        replace = _replacement_choice(improves, order_c, nr)                     # (P,) bool
+        source = jnp.where(replace, index, source)
+        return (source, jnp.where(replace, g_c, g_now), jnp.where(replace, cv_c, cv_now)), None
+
+    start = (jnp.full((population,), -1, jnp.int32), g_current, cv_current)
+    children = (jnp.arange(g_children.shape[0], dtype=jnp.int32), g_children, cv_children,
+                eligible, order)
+    (source, _, _), _ = jax.lax.scan(apply_child, start, children)
+    return source
+
+
+def batched_replacement(g_current: Array, cv_current: Array, g_children: Array,
+                        cv_children: Array, eligible: Array, order: Array, nr) -> Array:
+    """All children at once: each subproblem keeps the CDP-best child that chose it.
+
+    Child c takes, in its visiting order, the first nr subproblems of its pool
+    where it is at least as good under CDP as the start-of-generation solution;
+    subproblem j then takes the CDP-best (Deb 2000 on g(. | w_j)) of the
+    children that took it, so no child replaces more than nr subproblems.
+
+    Args and returns as `sequential_replacement`.
+    """
+    cv_matrix = jnp.broadcast_to(cv_children[:, None], g_children.shape)        # (P child, P sub)
+    improves = eligible & ~cdp_better(g_current[None, :], cv_current[None, :], g_children, cv_matrix)
+    chosen = _replacement_choice(improves, order, nr)                            # (P child, P sub)
+    best, any_chosen = cdp_best_index(g_children, cv_matrix, chosen, axis=0)     # (P sub,)
+    return jnp.where(any_chosen, best, -1)
+
+
 def step(state: MOEADState, key: Array, evaluate: Evaluate, lower: Array, upper: Array,
          options: MOEADOptions) -> MOEADState:
     """One MOEA/D generation (see the module docstring); P evaluations.
@@ -328,11 +404,9 @@ def step(state: MOEADState, key: Array, evaluate: Evaluate, lower: Array, upper:
     children = _make_children(u, state.x, parent_a, parent_b, lower, upper, options)  # (P, n)
     f_children, cv_children = evaluate_population(evaluate, children)           # (P, m), (P,)
 
-    # Zhang & Li 2007 step 2.3 (ideal) and section V-E (nadir = population worst).
-    ideal = jnp.minimum(state.ideal, _finite_min(f_children))                  # (m,)
+    ideal = jnp.minimum(state.ideal, _finite_min(f_children))                  # (m,) step 2.3
     if options.normalise:
-        nadir = jnp.max(jnp.where(jnp.isfinite(state.f), state.f, -jnp.inf), axis=0)
-        scale = nadir - ideal
+        scale = _nadir(state) - ideal
         scale = jnp.where(jnp.isfinite(scale) & (scale > 0), scale, 1.0)     # (m,)
     else:
         scale = jnp.ones_like(ideal)
@@ -346,29 +420,13 @@ def step(state: MOEADState, key: Array, evaluate: Evaluate, lower: Array, upper:
     in_neighbourhood = jnp.zeros((population, population), bool).at[rows, state.neighbours].set(True)
     eligible = jnp.where(from_neighbours[:, None], in_neighbourhood, True)     # (P child, P sub)
 
-    if options.update == "sequential":
-        def apply_child(carry, child):
-            x, f, cv, g_now = carry
-            x_c, f_c, cv_c, g_c, eligible_c, order_c = child
-            improves = eligible_c & ~cdp_better(g_now, cv, g_c, cv_c)           # (P,) bool
-            replace = _replacement_choice(improves, order_c, options.nr)        # (P,) bool
-            x = jnp.where(replace[:, None], x_c, x)
-            f = jnp.where(replace[:, None], f_c, f)
-            cv = jnp.where(replace, cv_c, cv)
-            g_now = jnp.where(replace, g_c, g_now)
-            return (x, f, cv, g_now), None
-
-        (x, f, cv, _), _ = jax.lax.scan(
-            apply_child, (state.x, state.f, state.cv, g_current),
-            (children, f_children, cv_children, g_children, eligible, order))
-    else:
-        cv_matrix = jnp.broadcast_to(cv_children[:, None], g_children.shape)   # (P child, P sub)
-        improves = eligible & ~cdp_better(g_current[None, :], state.cv[None, :], g_children, cv_matrix)
-        chosen = _replacement_choice(improves, order, options.nr)               # (P child, P sub)
-        best, replaced = cdp_best_index(g_children, cv_matrix, chosen, axis=0)  # (P sub,)
-        x = jnp.where(replaced[:, None], children[best], state.x)
-        f = jnp.where(replaced[:, None], f_children[best], state.f)
-        cv = jnp.where(replaced, cv_children[best], state.cv)
+    replacement = sequential_replacement if options.update == "sequential" else batched_replacement
+    source = replacement(g_current, state.cv, g_children, cv_children, eligible, order, options.nr)
+    replaced = source >= 0                                                     # (P,) bool
+    take = jnp.maximum(source, 0)
+    x = jnp.where(replaced[:, None], children[take], state.x)
+    f = jnp.where(replaced[:, None], f_children[take], state.f)
+    cv = jnp.where(replaced, cv_children[take], state.cv)
 
     archive = archive_update(state.archive, children, f_children, cv_children)
     return state._replace(x=x, f=f, cv=cv, ideal=ideal, archive=archive)
