@@ -114,8 +114,19 @@ def run(state, evaluate: Evaluate, lower, upper, *, generations: int, options=No
       "archive_size", "min_cv" to (k,) arrays, one entry per generation.
     """
     name = algorithm_of(state)
-    options = make_options(name, options, **overrides)
+    options = _step_options(make_options(name, options, **overrides))
     return ALGORITHMS[name].module.run(state, evaluate, lower, upper, generations, options)
+
+
+_INIT_ONLY = ("neighbourhood", "archive_capacity", "reference_point")
+
+
+def _step_options(options):
+    """Options with the fields only `init` reads reset to their defaults, so that
+    they neither reach the compiled loop nor change its cache key."""
+    fields = {field.name: field.default for field in dataclasses.fields(options)
+              if field.name in _INIT_ONLY}
+    return dataclasses.replace(options, **fields)
 
 
 @dataclasses.dataclass(frozen=True)

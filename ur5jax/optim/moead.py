@@ -156,8 +156,9 @@ def uniform_weights(population: int, m: int) -> np.ndarray:
         raise ValueError(f"MOEA/D with {m} objectives needs a simplex-lattice population size, "
                          f"one of {valid}...; got {population}")
     h = sizes[population]
-    points = [np.diff([0, *c, h + m - 1]) - 1
-              for c in itertools.combinations(range(1, h + m), m - 1)]
+    # Stars and bars: m - 1 bars among h + m - 1 slots split h units into m parts.
+    points = [np.diff([-1, *bars, h + m - 1]) - 1
+              for bars in itertools.combinations(range(h + m - 1), m - 1)]
     return np.asarray(points, np.float64) / h
 
 
