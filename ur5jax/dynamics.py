@@ -18,7 +18,7 @@ import jax
 import jax.numpy as jnp
 import mujoco
 
-from ur5jax.kinematics import axis_rotation
+from ur5jax.kinematics import joint_rotation, matvec3
 from ur5jax.robot import Robot
 
 BACKENDS = ("rnea", "mjx")
@@ -47,29 +47,30 @@ def _rnea(robot: Robot, q, qd, qdd):
     acc = -robot.gravity.astype(dtype)
     rots, forces, moments = [], [], []
     for i in range(dof):  # forward: velocities and accelerations, base to tip
-        rot = robot.body_rot[i] @ axis_rotation(robot.joint_axis[i], q[i])  # parent <- body i
+        rot = joint_rotation(robot.body_rot[i], robot.joint_axis[i], q[i])  # parent <- body i
+        rot_t = rot.T
         p = robot.body_pos[i]
         axis = robot.joint_axis[i]
-        acc = rot.T @ (acc + jnp.cross(dw, p) + jnp.cross(w, jnp.cross(w, p)))
-        w_in = rot.T @ w
+        acc = matvec3(rot_t, acc + jnp.cross(dw, p) + jnp.cross(w, jnp.cross(w, p)))
+        w_in = matvec3(rot_t, w)
         w = w_in + axis * qd[i]
-        dw = rot.T @ dw + axis * qdd[i] + jnp.cross(w_in, axis * qd[i])
+        dw = matvec3(rot_t, dw) + axis * qdd[i] + jnp.cross(w_in, axis * qd[i])
         c = robot.com[i]
         inertia = robot.inertia[i]
         forces.append(robot.mass[i] * (acc + jnp.cross(dw, c) + jnp.cross(w, jnp.cross(w, c))))
-        moments.append(inertia @ dw + jnp.cross(w, inertia @ w))
+        moments.append(matvec3(inertia, dw) + jnp.cross(w, matvec3(inertia, w)))
         rots.append(rot)
     f = jnp.zeros(3, dtype)
     n = jnp.zeros(3, dtype)
     tau = [None] * dof
     for i in reversed(range(dof)):  # backward: forces, tip to base
         if i + 1 < dof:
-            f_child = rots[i + 1] @ f
-            n = rots[i + 1] @ n + jnp.cross(robot.body_pos[i + 1], f_child)
+            f_child = matvec3(rots[i + 1], f)
+            n = matvec3(rots[i + 1], n) + jnp.cross(robot.body_pos[i + 1], f_child)
             f = f_child
         n = n + moments[i] + jnp.cross(robot.com[i], forces[i])
         f = f + forces[i]
-        tau[i] = robot.joint_axis[i] @ n
+        tau[i] = jnp.sum(robot.joint_axis[i] * n)
     return jnp.stack(tau) + robot.armature * qdd + robot.damping * qd
 
 

@@ -42,9 +42,32 @@ def batched(kernel: Callable, core_ndim: int = 1) -> Callable:
 
 def axis_rotation(axis: jax.Array, angle: jax.Array) -> jax.Array:
     """Rotation matrix of `angle` (rad) about the unit `axis` (3,), Rodrigues' formula."""
+    return joint_rotation(jnp.eye(3, dtype=jnp.result_type(axis, angle)), axis, angle)
+
+
+def joint_rotation(offset_rot: jax.Array, axis: jax.Array, angle: jax.Array) -> jax.Array:
+    """offset_rot @ Rot(axis, angle): a body's rotation in its parent when its joint turns.
+
+    Rodrigues: Rot = I + sin(q) K + (1 - cos(q)) K^2 with K = [axis]_x, so the product is
+    B + sin(q) (B K) + (1 - cos(q)) (B K^2): B K and B K^2 do not depend on the state, and
+    under vmap over states they are computed once.
+    """
     x, y, z = axis
-    k = jnp.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]], dtype=jnp.result_type(axis, angle))
-    return jnp.eye(3, dtype=k.dtype) + jnp.sin(angle) * k + (1.0 - jnp.cos(angle)) * (k @ k)
+    zero = jnp.zeros_like(x)
+    k = jnp.stack([jnp.stack([zero, -z, y]), jnp.stack([z, zero, -x]), jnp.stack([-y, x, zero])])
+    bk = matmul3(offset_rot, k)
+    return offset_rot + jnp.sin(angle) * bk + (1.0 - jnp.cos(angle)) * matmul3(bk, k)
+
+
+def matmul3(a: jax.Array, b: jax.Array) -> jax.Array:
+    """a @ b for 3x3 matrices as elementwise multiply-adds: XLA:CPU runs a vmapped batch of
+    3x3 dot products about 1.5x slower than the same arithmetic as vector operations."""
+    return a[:, 0, None] * b[0][None, :] + a[:, 1, None] * b[1][None, :] + a[:, 2, None] * b[2][None, :]
+
+
+def matvec3(a: jax.Array, v: jax.Array) -> jax.Array:
+    """a @ v for a 3x3 matrix and a 3-vector, elementwise (see matmul3)."""
+    return a[:, 0] * v[0] + a[:, 1] * v[1] + a[:, 2] * v[2]
 
 
 def homogeneous(rot: jax.Array, pos: jax.Array) -> jax.Array:
@@ -60,8 +83,8 @@ def _body_poses(robot: Robot, q: jax.Array):
     pos = jnp.zeros(3, dtype=q.dtype)
     rots, poss = [], []
     for i in range(robot.dof):  # unrolled: dof is a static 6
-        pos = pos + rot @ robot.body_pos[i]
-        rot = rot @ robot.body_rot[i] @ axis_rotation(robot.joint_axis[i], q[i])
+        pos = pos + matvec3(rot, robot.body_pos[i])
+        rot = matmul3(rot, joint_rotation(robot.body_rot[i], robot.joint_axis[i], q[i]))
         rots.append(rot)
         poss.append(pos)
     return jnp.stack(rots), jnp.stack(poss)

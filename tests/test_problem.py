@@ -1,0 +1,140 @@
+"""The path evaluator against the NumPy + MuJoCo C reference (benchmarks/reference_evaluator.py)."""
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from benchmarks.reference_evaluator import evaluate_path
+from ur5jax import encodings, problem
+from ur5jax.scene import load_scene
+
+
+@pytest.fixture(scope="module")
+def thesis(robot64):
+    return load_scene(robot64, "thesis")
+
+
+def reference(robot, scene, encoding, x, k=8, energy="absolute"):
+    waypoints, intervals = encodings.decode(encoding, jnp.asarray(x))
+    return evaluate_path(
+        robot.mj_model, np.asarray(scene.centres), np.asarray(scene.radii), float(scene.floor_height),
+        np.asarray(waypoints), np.asarray(intervals), k=k, energy=energy,
+    )
+
+
+def paths(encoding, seed=0):
+    """A slow straight path (collides), a fast one (breaks the drive limits), a wiggly one."""
+    rng = np.random.default_rng(seed)
+    slow = np.asarray(encodings.initial_guess(encoding, 4.0))
+    fast = np.asarray(encodings.initial_guess(encoding, 0.5))
+    wiggly = np.clip(slow + rng.normal(0, 0.3, slow.shape), encoding.lower, encoding.upper)
+    return [slow, fast, wiggly]
+
+
+@pytest.mark.parametrize("name", ["direct", "incremental"])
+def test_matches_reference_evaluator(robot64, thesis, name):
+    enc = encodings.make_encoding(name, 4, thesis.q_start, thesis.q_goal)
+    cfg = problem.ProblemConfig(samples_per_segment=6)
+    for k, x in enumerate(paths(enc)):
+        out = problem.score(robot64, thesis, enc, cfg, jnp.asarray(x))
+        f_ref, b_ref = reference(robot64, thesis, enc, x, k=6)
+        np.testing.assert_allclose(out.objectives, f_ref, rtol=1e-9)
+        got = dict(zip(problem.CONSTRAINTS, np.asarray(out.breakdown)))
+        for key, value in b_ref.items():
+            assert got[key] == pytest.approx(value, rel=1e-7, abs=1e-10), (k, key)
+        assert float(out.violation) == pytest.approx(sum(b_ref.values()), rel=1e-7, abs=1e-10)
+    # the three test paths exercise the constraints: collision, drive limits
+    scores = [problem.score(robot64, thesis, enc, cfg, jnp.asarray(x)).breakdown for x in paths(enc)]
+    assert scores[0][problem.CONSTRAINTS.index("collision")] > 0
+    assert np.asarray(scores[1])[:6].sum() > 0
+
+
+def test_positive_energy_and_floor_against_reference(robot64, thesis):
+    floor_scene = dataclasses.replace(thesis, floor_height=jnp.asarray(0.0))  # the goal reaches below z = 0
+    enc = encodings.make_encoding("direct", 3, thesis.q_start, thesis.q_goal)
+    x = paths(enc)[2]
+    cfg = problem.ProblemConfig(samples_per_segment=5, energy="positive")
+    out = problem.score(robot64, floor_scene, enc, cfg, jnp.asarray(x))
+    f_ref, b_ref = reference(robot64, floor_scene, enc, x, k=5, energy="positive")
+    np.testing.assert_allclose(out.objectives, f_ref, rtol=1e-9)
+    assert float(out.breakdown[problem.CONSTRAINTS.index("floor")]) == pytest.approx(b_ref["floor"], rel=1e-9)
+    assert b_ref["floor"] > 0
+    absolute = problem.score(robot64, floor_scene, enc, dataclasses.replace(cfg, energy="absolute"), jnp.asarray(x))
+    assert float(out.objectives[1]) < float(absolute.objectives[1])
+
+
+def test_joint_bound_violation_of_incremental_encoding(robot64, thesis):
+    enc = encodings.make_encoding("incremental", 4, thesis.q_start, thesis.q_goal, dq_max=3.0)
+    x = np.array(encodings.initial_guess(enc, 4.0))
+    x[:12] = 3.0  # q^2 = q^0 + 6: joints 1, 4, 5, 6 end beyond 2 pi
+    out = problem.score(robot64, thesis, enc, problem.ProblemConfig(), jnp.asarray(x))
+    _, b_ref = reference(robot64, thesis, enc, x)
+    assert b_ref["joint_bounds"] > 0
+    assert float(out.breakdown[problem.CONSTRAINTS.index("joint_bounds")]) == pytest.approx(b_ref["joint_bounds"], rel=1e-9)
+
+
+def test_energy_converges_in_samples_per_segment(robot64, thesis):
+    enc = encodings.make_encoding("direct", 6, thesis.q_start, thesis.q_goal)
+    for x in paths(enc)[:2]:  # smooth paths
+        e8 = float(problem.score(robot64, thesis, enc, problem.ProblemConfig(samples_per_segment=8), jnp.asarray(x)).objectives[1])
+        e64 = float(problem.score(robot64, thesis, enc, problem.ProblemConfig(samples_per_segment=64), jnp.asarray(x)).objectives[1])
+        assert abs(e8 - e64) <= 0.01 * e64  # SPEC.md section 6: K = 8 within 1% of K = 64
+
+
+def test_switches_remove_constraints_from_violation(robot64, thesis):
+    enc = encodings.make_encoding("direct", 4, thesis.q_start, thesis.q_goal)
+    x = jnp.asarray(paths(enc)[0])
+    on = problem.score(robot64, thesis, enc, problem.ProblemConfig(), x)
+    off = problem.score(robot64, thesis, enc, problem.ProblemConfig(collision=False), x)
+    c = problem.CONSTRAINTS.index("collision")
+    assert float(on.breakdown[c]) > 0
+    assert float(off.violation) == pytest.approx(float(on.violation) - float(on.breakdown[c]))
+    manip = problem.score(robot64, thesis, enc, problem.ProblemConfig(manipulability=True, min_manipulability=10.0), x)
+    assert float(manip.breakdown[problem.CONSTRAINTS.index("manipulability")]) > 0  # 10 is beyond any UR5 state
+
+
+def test_population_evaluator_eager_jit_vmap(robot64, thesis):
+    enc = encodings.make_encoding("direct", 3, thesis.q_start, thesis.q_goal)
+    xs = jnp.asarray(np.stack(paths(enc)))
+    cfg = problem.ProblemConfig(samples_per_segment=4)
+    evaluate = problem.make_evaluator(robot64, thesis, enc, cfg, breakdown=True)
+    f, cv, b = evaluate(xs)
+    assert f.shape == (3, 2) and cv.shape == (3,) and b.shape == (3, len(problem.CONSTRAINTS))
+    for k in range(3):
+        eager = problem.score(robot64, thesis, enc, cfg, xs[k])
+        np.testing.assert_allclose(f[k], eager.objectives, rtol=1e-12)
+        np.testing.assert_allclose(cv[k], eager.violation, rtol=1e-12, atol=1e-15)
+    mapped = jax.vmap(lambda x: problem.score(robot64, thesis, enc, cfg, x))(xs)
+    np.testing.assert_allclose(mapped.objectives, f, rtol=1e-12)
+
+
+def test_mjx_backend_gives_same_scores(robot64, thesis):
+    enc = encodings.make_encoding("direct", 2, thesis.q_start, thesis.q_goal)
+    x = jnp.asarray(paths(enc)[2])
+    a = problem.score(robot64, thesis, enc, problem.ProblemConfig(samples_per_segment=3), x)
+    b = problem.score(robot64, thesis, enc, problem.ProblemConfig(samples_per_segment=3, backend="mjx"), x)
+    np.testing.assert_allclose(a.objectives, b.objectives, rtol=1e-9)
+    np.testing.assert_allclose(a.breakdown, b.breakdown, rtol=1e-9, atol=1e-12)
+
+
+def test_differentiable(robot64, thesis):
+    enc = encodings.make_encoding("direct", 3, thesis.q_start, thesis.q_goal)
+    x = jnp.asarray(paths(enc)[2])
+    cfg = problem.ProblemConfig(samples_per_segment=4)
+    fn = lambda v: problem.score(robot64, thesis, enc, cfg, v).objectives[1] + problem.score(robot64, thesis, enc, cfg, v).violation
+    grad = jax.grad(fn)(x)
+    assert np.all(np.isfinite(np.asarray(grad)))
+    e = np.zeros(x.shape)
+    e[-1] = 1e-6  # the last interval: energy depends smoothly on it
+    fd = (float(fn(x + e)) - float(fn(x - e))) / 2e-6
+    assert float(grad[-1]) == pytest.approx(fd, rel=1e-4)
+
+
+def test_config_rejects_bad_values():
+    with pytest.raises(ValueError, match="energy"):
+        problem.ProblemConfig(energy="signed")
+    with pytest.raises(ValueError, match="samples_per_segment"):
+        problem.ProblemConfig(samples_per_segment=0)
