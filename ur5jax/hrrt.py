@@ -1,0 +1,630 @@
+"""Heuristic RRT in joint space: goal-attracted trees grown by the hundred, shortcut, resampled.
+
+Thesis 3.2 and 6.3.1 (Table 6-2), SPEC.md section 8.  A tree T grows from q_init = q_start.
+Each iteration draws q_rand, finds the tree node q_near nearest to it (Euclidean distance
+in joint space, rad) and steers with the goal attraction of thesis (6-2):
+
+    q_new = q_near + rho ( (q_rand - q_near) / |q_rand - q_near|
+                           + k_rho (q_goal - q_near) / |q_goal - q_near| )
+
+rho the step (rad), k_rho the attraction.  The step therefore has a length between
+rho |1 - k_rho| and rho (1 + k_rho); it is used as the thesis writes it unless
+`HRRTConfig.normalize_step` rescales it to exactly rho.  q_new is clipped to the joint
+bounds.  The edge q_near -> q_new is kept only if it is collision-free (below); when
+|q_goal - q_new| <= rho and the edge q_new -> q_goal is free too, the goal is appended and
+the tree stops (Table 6-2 steps 8-9; step 2 is the same test for the root).
+
+Sampling: q_rand is uniform in the joint bounds (Table 4-3: +-2 pi), or in the box spanned
+by q_start and q_goal widened by `sample_margin` rad per joint and cut to the bounds (keeps
+the trees near the task).  With probability `goal_bias` q_rand = q_goal (thesis 3.2.2).
+
+Edges are checked at a resolution: an edge of length L (rad) whose longest possible length
+is L_max is checked at n + 1 evenly spaced states, n = ceil(L_max / resolution) fixed per
+edge kind (static), so states are at most `resolution` rad apart.  Every state must be free:
+its clearance c (the smallest capsule-sphere signed distance and the height of the lowest
+non-exempt capsule point above the floor, m) must be >= 0.  With `certified` on, the gaps
+between the states are proven free as well: moving along a straight joint-space segment
+by dq, any point of a link on body j >= i moves by at most R_i |dq_i| for joint i, where R_i
+(`joint_reach`, m) bounds the distance of every capsule point distal to joint i from its
+axis; hence a point moves by at most w = sum_i R_i |dq_i| between two neighbouring states,
+the clearance varies by at most w, and the whole segment between two states of
+clearances c_k, c_{k+1} is free iff
+
+    c_k >= 0,  c_{k+1} >= 0,  c_k + c_{k+1} >= w.
+
+Buffers are fixed (max_nodes rows, static) and the loop is one `lax.while_loop`, so a tree
+is a pure function of its PRNG key and `jax.vmap` grows hundreds at once.  A tree holds at
+most max_nodes - 1 nodes before the goal (one row stays free for it); it stops with
+Reason.BUFFER_FULL when they are used up, with Reason.ITERATION_CAP after max_iterations
+samples, with Reason.SUCCESS when the goal is joined.
+
+After growth: the path is read back through the parent indices, shortened by random
+shortcuts (two path nodes joined by a straight edge when it is free), and resampled to N
+waypoints evenly spaced in joint-space arc length: the fixed waypoints of the two_layer
+encoding (SPEC 5).  Resampled points lie on the path's straight segments, which are all
+checked, so they are collision-free too.
+
+Units: joint angles and joint-space lengths in rad, distances in m.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+import functools
+import math
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ur5jax import collision
+from ur5jax.kinematics import _body_poses
+from ur5jax.robot import Robot
+from ur5jax.scene import Scene, capsules_from_poses
+
+__all__ = [
+    "HRRTConfig",
+    "HRRTError",
+    "HRRTResult",
+    "PathBuffer",
+    "Plans",
+    "Reason",
+    "Tree",
+    "edge_is_free",
+    "extract_path",
+    "failure_message",
+    "grow_tree",
+    "grow_trees",
+    "joint_reach",
+    "plan",
+    "plan_batch",
+    "resample",
+    "shortcut",
+    "state_free_distance",
+    "steer",
+]
+
+
+class HRRTError(RuntimeError):
+    """No tree reached the goal; the message is one line naming why and what to change."""
+
+
+class Reason(enum.IntEnum):
+    """Why a tree stopped (Tree.reason)."""
+
+    SUCCESS = 0  # the goal was joined
+    BUFFER_FULL = 1  # max_nodes - 1 nodes grown, no row left but the goal's
+    ITERATION_CAP = 2  # max_iterations samples drawn
+
+
+@dataclasses.dataclass(frozen=True)
+class HRRTConfig:
+    """Settings of the heuristic RRT (Table 6-1's parameters plus the buffer sizes).
+
+    Static under jit (hashable): changing one recompiles.
+
+    Attributes:
+        step: rho of (6-2), rad.  Also the goal-join distance of Table 6-2 step 8.
+        attraction: k_rho of (6-2), dimensionless.
+        goal_bias: probability that q_rand = q_goal (thesis 3.2.2); 0 is the thesis's RRT.
+        normalize_step: False: (6-2) as written (step length rho |u + k_rho g|, up to
+            rho (1 + k_rho)); True: the step is rescaled to length rho.
+        sample_margin: None: q_rand uniform in the joint bounds; a number (rad): uniform in
+            the start-goal box widened by it per joint, cut to the bounds.
+        max_nodes: node buffer rows per tree (static), the goal included.
+        max_iterations: samples per tree before it gives up (static).
+        resolution: largest joint-space distance between checked states of an edge, rad.
+        certified: also prove the gaps between checked states free (module docstring).
+        shortcut_iterations: random shortcut attempts per path (static).
+        shortcut_max_length: longest shortcut edge tried, rad (fixes its state count).
+    """
+
+    step: float = 0.2
+    attraction: float = 0.5
+    goal_bias: float = 0.05
+    normalize_step: bool = False
+    sample_margin: float | None = 1.0
+    max_nodes: int = 1024
+    max_iterations: int = 3000
+    resolution: float = 0.025
+    certified: bool = True
+    shortcut_iterations: int = 64
+    shortcut_max_length: float = 2.0
+
+    def __post_init__(self):
+        if not self.step > 0:
+            raise ValueError(f"step must be > 0 rad, got {self.step}")
+        if not self.attraction >= 0:
+            raise ValueError(f"attraction must be >= 0, got {self.attraction}")
+        if not 0 <= self.goal_bias <= 1:
+            raise ValueError(f"goal_bias must lie in [0, 1], got {self.goal_bias}")
+        if self.sample_margin is not None and not self.sample_margin >= 0:
+            raise ValueError(f"sample_margin must be >= 0 rad or None, got {self.sample_margin}")
+        if self.max_nodes < 2:
+            raise ValueError(f"max_nodes must be >= 2 (start and goal), got {self.max_nodes}")
+        if self.max_iterations < 0 or self.shortcut_iterations < 0:
+            raise ValueError("max_iterations and shortcut_iterations must be >= 0")
+        if not self.resolution > 0 or not self.shortcut_max_length > 0:
+            raise ValueError("resolution and shortcut_max_length must be > 0 rad")
+
+    @property
+    def max_step_length(self) -> float:
+        """Longest tree edge, rad: rho (normalised) or rho (1 + k_rho) ((6-2) as written)."""
+        return self.step if self.normalize_step else self.step * (1.0 + self.attraction)
+
+    @property
+    def edge_intervals(self) -> int:
+        """Intervals n per tree edge (n + 1 checked states), static."""
+        return max(1, math.ceil(self.max_step_length / self.resolution))
+
+    @property
+    def shortcut_intervals(self) -> int:
+        """Intervals per shortcut edge, static."""
+        return max(1, math.ceil(self.shortcut_max_length / self.resolution))
+
+
+class Tree(NamedTuple):
+    """One grown tree (or a batch of them, with a leading axis T on every field).
+
+    nodes (max_nodes, 6) rad: rows >= n_nodes are zero.  parents (max_nodes,) int32: the
+    row of each node's parent, -1 for the root and unused rows.  n_nodes () int32, the goal
+    included when joined.  iterations () int32 samples drawn.  success () bool.
+    reason () int32, a Reason.
+    """
+
+    nodes: jax.Array
+    parents: jax.Array
+    n_nodes: jax.Array
+    iterations: jax.Array
+    success: jax.Array
+    reason: jax.Array
+
+
+class PathBuffer(NamedTuple):
+    """A path in a fixed buffer (or a batch, leading axis T).
+
+    points (K, 6) rad: q_start = points[0], ..., q_goal = points[n_points - 1]; rows past
+    n_points repeat the last point, so the polyline over all K rows is the path.
+    n_points () int32.  length () rad: joint-space arc length sum |points[k+1] - points[k]|,
+    +inf for a failed tree (whose buffer then holds only q_start).
+    """
+
+    points: jax.Array
+    n_points: jax.Array
+    length: jax.Array
+
+
+class Plans(NamedTuple):
+    """Everything `plan_batch` computes for T trees: trees (Tree, batched), raw (PathBuffer
+    read back from the trees), shortened (PathBuffer after shortcutting), waypoints
+    (T, N, 6) rad, the shortened paths resampled (start and goal excluded)."""
+
+    trees: Tree
+    raw: PathBuffer
+    shortened: PathBuffer
+    waypoints: jax.Array
+
+
+# ---------------------------------------------------------------------------- collision
+
+
+def joint_reach(robot: Robot) -> jax.Array:
+    """Bound R_i (m) on the distance from joint i's axis of every capsule axis point distal to it.
+
+    R_i = max over capsules c on bodies j >= i of  sum_{k=i+1..j} |p_k| + max(|a_c|, |b_c|),
+    p_k the origin of body k in body k-1 (robot.body_pos), a_c, b_c the capsule end points
+    in body j; joint i's axis passes through body i's origin (robot.py checks).  By the
+    triangle inequality this holds in every configuration.  Capsules on the world body
+    (index -1) never move and are left out.
+
+    Returns:
+        (dof,) reach in m.
+    """
+    link = jnp.linalg.norm(robot.body_pos, axis=-1)  # (dof,) m
+    tip = jnp.maximum(jnp.linalg.norm(robot.capsule_a, axis=-1), jnp.linalg.norm(robot.capsule_b, axis=-1))  # (C,)
+    reach = []
+    for i in range(robot.dof):  # static
+        distal = [jnp.sum(link[i + 1 : j + 1]) + tip[c] for c, j in enumerate(robot.capsule_body) if j >= i]
+        reach.append(jnp.max(jnp.stack(distal)) if distal else jnp.zeros((), link.dtype))
+    return jnp.stack(reach)
+
+
+def state_free_distance(robot: Robot, scene: Scene, q) -> jax.Array:
+    """Clearance of ONE joint state q (6,): min(sphere clearance, floor clearance), m.
+
+    sphere clearance: min over capsules and unmasked spheres of the signed distance
+    (collision.pairwise_signed_distance, SPEC 6); floor clearance: min over non-exempt
+    capsules of min(a_z, b_z) - r - floor_height, the signed form of collision.floor_depth.
+    The state is free iff the result is >= 0; +inf for a scene without spheres or floor
+    contact (only exempt links).
+    """
+    rots, poss = _body_poses(robot, q)  # (dof, 3, 3), (dof, 3)
+    seg_a, seg_b = capsules_from_poses(robot, rots, poss)  # (C, 3) each
+    spheres = collision.pairwise_signed_distance(
+        seg_a, seg_b, robot.capsule_radius, scene.centres, scene.radii, scene.mask
+    )  # (C, M)
+    height = jnp.minimum(seg_a[:, 2], seg_b[:, 2]) - robot.capsule_radius - scene.floor_height  # (C,)
+    height = jnp.where(robot.capsule_floor_exempt, jnp.inf, height)
+    return jnp.minimum(jnp.min(spheres, initial=jnp.inf), jnp.min(height, initial=jnp.inf))
+
+
+def edge_is_free(robot: Robot, scene: Scene, q_a, q_b, n_intervals: int, *, certified: bool = True):
+    """Whether the straight joint-space edge q_a -> q_b (6,) is collision-free.
+
+    Checks the n + 1 states q_a + (k / n)(q_b - q_a), k = 0..n (n = n_intervals, static):
+    every clearance c_k >= 0; with `certified`, also c_k + c_{k+1} >= sum_i R_i |dq_i| / n
+    for every neighbouring pair (R = joint_reach), which proves the whole segment free.
+
+    Returns:
+        () bool.
+    """
+    dtype = q_a.dtype
+    s = jnp.linspace(0.0, 1.0, n_intervals + 1, dtype=dtype)  # (n + 1,)
+    states = q_a + s[:, None] * (q_b - q_a)  # (n + 1, 6)
+    clearance = jax.vmap(lambda q: state_free_distance(robot, scene, q))(states)  # (n + 1,) m
+    free = jnp.all(clearance >= 0)
+    if certified:
+        sweep = jnp.sum(joint_reach(robot).astype(dtype) * jnp.abs(q_b - q_a)) / n_intervals  # () m
+        free = free & jnp.all(clearance[:-1] + clearance[1:] >= sweep)
+    return free
+
+
+# ---------------------------------------------------------------------------- growth
+
+
+def _unit(v):
+    """v / |v| over the last axis, 0 where v = 0."""
+    norm = jnp.linalg.norm(v, axis=-1, keepdims=True)
+    return jnp.where(norm > 0, v / jnp.where(norm > 0, norm, 1.0), 0.0)
+
+
+def steer(q_near, q_rand, q_goal, config: HRRTConfig, lower, upper):
+    """q_new of thesis (6-2) from q_near, q_rand, q_goal (6,) rad, clipped to [lower, upper].
+
+    q_new = q_near + rho (u + k_rho g), u, g the unit vectors to q_rand and q_goal (0 if the
+    points coincide); with config.normalize_step the step rho (u + k_rho g)/|u + k_rho g|.
+    """
+    direction = _unit(q_rand - q_near) + config.attraction * _unit(q_goal - q_near)  # (6,)
+    if config.normalize_step:
+        direction = _unit(direction)
+    return jnp.clip(q_near + config.step * direction, lower, upper)
+
+
+def _sampling_box(robot: Robot, scene: Scene, config: HRRTConfig):
+    """Lower and upper corners (6,) rad of the q_rand distribution."""
+    lower = robot.joint_lower.astype(scene.q_start.dtype)
+    upper = robot.joint_upper.astype(scene.q_start.dtype)
+    if config.sample_margin is None:
+        return lower, upper
+    box_lower = jnp.minimum(scene.q_start, scene.q_goal) - config.sample_margin
+    box_upper = jnp.maximum(scene.q_start, scene.q_goal) + config.sample_margin
+    return jnp.maximum(box_lower, lower), jnp.minimum(box_upper, upper)
+
+
+class _Growth(NamedTuple):
+    tree: Tree
+    key: jax.Array
+    joining: jax.Array  # () bool: the last node is within one step of the goal, try to join it
+    done: jax.Array  # () bool
+
+
+def _near_goal(scene: Scene, q, config: HRRTConfig):
+    """Table 6-2 steps 2 and 8: q (6,) within one step rho of the goal."""
+    return jnp.linalg.norm(scene.q_goal - q) <= config.step
+
+
+def _settle(tree: Tree, joined, joining, iterations, config: HRRTConfig) -> tuple[Tree, jax.Array]:
+    """Record iterations, success and reason of ONE tree; done when joined, full or capped.
+
+    Full: only the goal's row is left and no join is pending (an extension needs a row of
+    its own; a join iteration extends nothing)."""
+    full = ~joined & ~joining & (tree.n_nodes >= config.max_nodes - 1)
+    capped = ~joined & ~full & (iterations >= config.max_iterations)
+    reason = jnp.where(joined, Reason.SUCCESS, jnp.where(full, Reason.BUFFER_FULL, Reason.ITERATION_CAP))
+    tree = tree._replace(iterations=iterations, success=joined, reason=reason.astype(jnp.int32))
+    return tree, joined | full | capped
+
+
+def _grow_init(scene: Scene, key, config: HRRTConfig) -> _Growth:
+    """The tree of the root q_start alone (Table 6-2 step 1), a join pending if q_start is
+    within one step of the goal (step 2)."""
+    dtype = scene.q_start.dtype
+    tree = Tree(
+        nodes=jnp.zeros((config.max_nodes, scene.q_start.shape[0]), dtype).at[0].set(scene.q_start),  # (K, 6)
+        parents=jnp.full((config.max_nodes,), -1, jnp.int32),  # (K,)
+        n_nodes=jnp.ones((), jnp.int32),
+        iterations=jnp.zeros((), jnp.int32),
+        success=jnp.zeros((), bool),
+        reason=jnp.zeros((), jnp.int32),
+    )
+    joining = _near_goal(scene, scene.q_start, config)
+    tree, done = _settle(tree, jnp.zeros((), bool), joining, tree.iterations, config)
+    return _Growth(tree, key, joining, done)
+
+
+def _grow_step(robot: Robot, scene: Scene, config: HRRTConfig, growth: _Growth) -> _Growth:
+    """One iteration of Table 6-2 for ONE tree; a tree that is done stays as it is.
+
+    One edge is checked per iteration: the join q_last -> q_goal when the last node came
+    within one step of the goal (steps 8 -> 9), else the extension q_near -> q_new (3-7).
+    """
+    tree, joining, active = growth.tree, growth.joining, ~growth.done
+    dtype = scene.q_start.dtype
+    q_goal = scene.q_goal  # (6,)
+    key, key_bias, key_sample = jax.random.split(growth.key, 3)
+    sample_lower, sample_upper = _sampling_box(robot, scene, config)
+    uniform = jax.random.uniform(key_sample, q_goal.shape, dtype, sample_lower, sample_upper)  # (6,) step 3
+    q_rand = jnp.where(jax.random.uniform(key_bias, (), dtype) < config.goal_bias, q_goal, uniform)
+    distance = jnp.sum((tree.nodes - q_rand) ** 2, axis=-1)  # (K,) squared, rad^2
+    in_tree = jnp.arange(config.max_nodes) < tree.n_nodes  # (K,)
+    near = jnp.argmin(jnp.where(in_tree, distance, jnp.inf)).astype(jnp.int32)  # step 4
+    q_new = steer(
+        tree.nodes[near], q_rand, q_goal, config, robot.joint_lower.astype(dtype), robot.joint_upper.astype(dtype)
+    )  # (6,) step 5, (6-2)
+    source = jnp.where(joining, tree.n_nodes - 1, near)
+    target = jnp.where(joining, q_goal, q_new)  # (6,)
+    free = edge_is_free(robot, scene, tree.nodes[source], target, config.edge_intervals, certified=config.certified)
+    accept = active & free  # step 6
+    row = tree.n_nodes
+    tree = tree._replace(
+        nodes=tree.nodes.at[row].set(jnp.where(accept, target, tree.nodes[row])),  # step 7 or 9
+        parents=tree.parents.at[row].set(jnp.where(accept, source, tree.parents[row])),
+        n_nodes=row + accept.astype(jnp.int32),
+    )
+    joined = accept & joining
+    next_joining = accept & ~joining & _near_goal(scene, q_new, config)  # step 8
+    settled, done = _settle(tree, joined, next_joining, tree.iterations + 1, config)
+    tree = tree._replace(  # the buffers are already masked by `accept`; keep the flags of a done tree
+        iterations=jnp.where(active, settled.iterations, tree.iterations),
+        success=jnp.where(active, settled.success, tree.success),
+        reason=jnp.where(active, settled.reason, tree.reason),
+    )
+    return _Growth(tree, key, jnp.where(active, next_joining, joining), growth.done | done)
+
+
+def grow_tree(robot: Robot, scene: Scene, key, config: HRRTConfig) -> Tree:
+    """Grow ONE heuristic RRT from scene.q_start to scene.q_goal (Table 6-2, (6-2)).
+
+    Pure and jit-able (config static).  For many trees use `grow_trees` (same trees).
+
+    Args:
+        robot, scene: the arm and the planning problem (start and goal assumed free, as
+            scene.validate_endpoints ensures).
+        key: a PRNG key.
+        config: the HRRTConfig.
+
+    Returns:
+        The Tree: nodes (max_nodes, 6) rad, parents, n_nodes, iterations, success, reason.
+    """
+    step = lambda growth: _grow_step(robot, scene, config, growth)
+    return jax.lax.while_loop(lambda growth: ~growth.done, step, _grow_init(scene, key, config)).tree
+
+
+def grow_trees(robot: Robot, scene: Scene, keys, config: HRRTConfig) -> Tree:
+    """T trees, one per key (T,): the trees of `grow_tree`, with a leading axis T.
+
+    One `lax.while_loop` runs until every tree is done, its body the one-tree step vmapped
+    (a done tree's step changes nothing).  Written this way rather than as vmap of
+    `grow_tree` because a vmapped while_loop selects its whole carry, the (T, max_nodes, 6)
+    node buffers included, after every iteration; here only the written rows change.
+    """
+    step = jax.vmap(lambda growth: _grow_step(robot, scene, config, growth))
+    start = jax.vmap(lambda key: _grow_init(scene, key, config))(keys)
+    return jax.lax.while_loop(lambda growth: jnp.any(~growth.done), step, start).tree
+
+
+# ---------------------------------------------------------------------------- paths
+
+
+def _polyline_length(points):
+    """Joint-space arc length (rad) of the polyline points (K, 6)."""
+    return jnp.sum(jnp.linalg.norm(jnp.diff(points, axis=0), axis=-1))
+
+
+def extract_path(tree: Tree) -> PathBuffer:
+    """Read the start -> goal path of ONE tree back through its parent indices.
+
+    Returns:
+        PathBuffer with points (max_nodes, 6): the root, ..., the goal, then the goal
+        repeated; length +inf and points all q_start when the tree failed.
+    """
+    max_nodes = tree.nodes.shape[0]
+    last = jnp.where(tree.success, tree.n_nodes - 1, 0)  # the goal's row, or the root
+
+    def up(row, _):
+        return jnp.where(row >= 0, tree.parents[jnp.maximum(row, 0)], -1), row
+
+    _, chain = jax.lax.scan(up, last, None, length=max_nodes)  # (max_nodes,) goal, parent, ..., root, -1...
+    n_points = jnp.sum(chain >= 0).astype(jnp.int32)
+    k = jnp.arange(max_nodes)
+    order = chain[jnp.where(k < n_points, n_points - 1 - k, 0)]  # (max_nodes,) root first, goal repeated
+    points = tree.nodes[order]  # (max_nodes, 6)
+    length = jnp.where(tree.success, _polyline_length(points), jnp.inf)
+    return PathBuffer(points=points, n_points=n_points, length=length)
+
+
+def shortcut(robot: Robot, scene: Scene, path: PathBuffer, key, config: HRRTConfig) -> PathBuffer:
+    """Shorten ONE path by `config.shortcut_iterations` random shortcut attempts.
+
+    Each attempt draws two node indices i < j - 1 of the path and, when the straight edge
+    q_i -> q_j is at most shortcut_max_length rad long and free (edge_is_free at
+    shortcut_intervals, i.e. states at most `resolution` rad apart), drops the nodes
+    between them.  The path keeps its start and goal; its length never grows (triangle
+    inequality).  A failed tree's path (length inf) is returned unchanged.
+    """
+    size = path.points.shape[0]
+    k = jnp.arange(size)
+
+    def attempt(_, state):
+        points, n_points, key = state
+        key, key_pick = jax.random.split(key)
+        pick = jax.random.randint(key_pick, (2,), 0, jnp.maximum(n_points, 1), dtype=jnp.int32)
+        first, last = jnp.min(pick), jnp.max(pick)
+        q_first, q_last = points[first], points[last]  # (6,) each
+        short_enough = jnp.linalg.norm(q_last - q_first) <= config.shortcut_max_length
+        accept = (
+            (last - first >= 2)
+            & short_enough
+            & edge_is_free(robot, scene, q_first, q_last, config.shortcut_intervals, certified=config.certified)
+        )
+        removed = jnp.where(accept, last - first - 1, 0).astype(jnp.int32)
+        source = jnp.where(k <= first, k, jnp.minimum(k + removed, size - 1))  # (size,)
+        return points[source], n_points - removed, key
+
+    points, n_points, _ = jax.lax.fori_loop(
+        0, config.shortcut_iterations, attempt, (path.points, path.n_points, key)
+    )
+    length = jnp.where(jnp.isfinite(path.length), _polyline_length(points), jnp.inf)
+    return PathBuffer(points=points, n_points=n_points, length=length)
+
+
+def resample(points, n_waypoints: int):
+    """N points evenly spaced in joint-space arc length along the polyline points (K, 6).
+
+    With s_k the arc length at points[k] (s_0 = 0, S = s_{K-1}), waypoint m = 1..N is the
+    point of arc length S m / (N + 1): points[k] + t (points[k+1] - points[k]) with
+    s_k <= S m / (N + 1) <= s_{k+1}.  Start (m = 0) and goal (m = N + 1) are excluded, as the
+    two_layer encoding expects (SPEC 5).  Repeated points (zero-length segments) are fine.
+
+    Returns:
+        (N, 6) rad.
+    """
+    segment = jnp.linalg.norm(jnp.diff(points, axis=0), axis=-1)  # (K - 1,)
+    arc = jnp.concatenate([jnp.zeros((1,), points.dtype), jnp.cumsum(segment)])  # (K,)
+    target = arc[-1] * jnp.arange(1, n_waypoints + 1, dtype=points.dtype) / (n_waypoints + 1)  # (N,)
+    row = jnp.clip(jnp.searchsorted(arc, target, side="right") - 1, 0, points.shape[0] - 2)  # (N,)
+    t = (target - arc[row]) / jnp.where(segment[row] > 0, segment[row], 1.0)  # (N,)
+    t = jnp.clip(t, 0.0, 1.0)
+    return points[row] + t[:, None] * (points[row + 1] - points[row])  # (N, 6)
+
+
+# ---------------------------------------------------------------------------- pipeline
+
+
+def _finish_one(robot: Robot, scene: Scene, tree: Tree, key, config: HRRTConfig, n_waypoints: int):
+    """Read back, shortcut and resample the path of ONE tree."""
+    raw = extract_path(tree)
+    shortened = shortcut(robot, scene, raw, key, config)
+    return raw, shortened, resample(shortened.points, n_waypoints)
+
+
+@functools.partial(jax.jit, static_argnames=("config", "n_waypoints"))
+def plan_batch(robot: Robot, scene: Scene, keys, config: HRRTConfig, n_waypoints: int) -> Plans:
+    """Grow, read back, shortcut and resample one tree per key (T,), all in one jitted call.
+
+    Returns:
+        Plans with a leading axis T (trees, raw, shortened, waypoints (T, N, 6) rad).
+    """
+    key_grow, key_short = jax.vmap(jax.random.split, out_axes=1)(keys)  # (T,) each
+    trees = grow_trees(robot, scene, key_grow, config)
+    finish = lambda tree, key: _finish_one(robot, scene, tree, key, config, n_waypoints)
+    raw, shortened, waypoints = jax.vmap(finish)(trees, key_short)
+    return Plans(trees=trees, raw=raw, shortened=shortened, waypoints=waypoints)
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class HRRTResult:
+    """The outcome of `plan` (NumPy arrays on the host).
+
+    waypoints (N, 6) rad: the best (shortest shortened successful) path resampled, start and
+    goal excluded: the two_layer encoding's fixed_waypoints.  path (n, 6) rad: that
+    shortened path, q_start first, q_goal last.  best_tree: its index.  success (T,) bool,
+    reason (T,) Reason codes, iterations (T,), n_nodes (T,): per tree.  raw_length (T,) and
+    length (T,) rad: path lengths before and after shortcutting (inf where failed).
+    """
+
+    waypoints: np.ndarray
+    path: np.ndarray
+    best_tree: int
+    success: np.ndarray
+    reason: np.ndarray
+    iterations: np.ndarray
+    n_nodes: np.ndarray
+    raw_length: np.ndarray
+    length: np.ndarray
+    config: HRRTConfig
+
+    @property
+    def success_rate(self) -> float:
+        """Fraction of trees that reached the goal."""
+        return float(np.mean(self.success))
+
+    @property
+    def message(self) -> str:
+        """One line: success rate and the best path length."""
+        return (
+            f"HRRT: {int(np.sum(self.success))}/{self.success.size} trees reached the goal; best path "
+            f"{self.length[self.best_tree]:.3f} rad after shortcutting "
+            f"({self.raw_length[self.best_tree]:.3f} rad as grown)"
+        )
+
+
+def failure_message(success, reason, config: HRRTConfig, scene_name: str = "scene") -> str:
+    """One line saying how many trees failed, why (Reason counts) and what to change.
+
+    Args:
+        success: (T,) bool per tree; reason: (T,) Reason codes.
+    """
+    success, reason = np.asarray(success), np.asarray(reason)
+    n_fail = int(np.sum(~success))
+    full = int(np.sum(~success & (reason == Reason.BUFFER_FULL)))
+    capped = int(np.sum(~success & (reason == Reason.ITERATION_CAP)))
+    parts = []
+    if full:
+        parts.append(f"{full} filled the node buffer (max_nodes={config.max_nodes})")
+    if capped:
+        parts.append(f"{capped} hit the iteration cap (max_iterations={config.max_iterations})")
+    head = "no tree" if n_fail == success.size else f"{n_fail} of {success.size} trees"
+    return (
+        f"HRRT on {scene_name}: {head} reached the goal ({success.size} trees): {'; '.join(parts) or 'none failed'}; "
+        f"raise max_nodes / max_iterations, change step={config.step} or check that the goal is reachable"
+    )
+
+
+def plan(
+    robot: Robot,
+    scene: Scene,
+    *,
+    n_trees: int = 64,
+    seed: int = 0,
+    config: HRRTConfig = HRRTConfig(),
+    n_waypoints: int = 27,
+) -> HRRTResult:
+    """Plan with n_trees heuristic RRTs at once and keep the shortest path (method layer).
+
+    Args:
+        robot, scene: the arm and the problem.
+        n_trees: T trees grown in one vmapped call, keys split from `seed`.
+        seed: int; the same seed gives the same result.
+        config: the HRRTConfig.
+        n_waypoints: N waypoints of the result (SPEC 5: about 27 in the thesis).
+
+    Returns:
+        HRRTResult of the best successful tree.
+
+    Raises:
+        HRRTError: no tree reached the goal (one-line message, see failure_message).
+    """
+    if n_trees < 1:
+        raise ValueError(f"n_trees must be >= 1, got {n_trees}")
+    keys = jax.random.split(jax.random.key(seed), n_trees)  # (T,)
+    plans = jax.device_get(plan_batch(robot, scene, keys, config, int(n_waypoints)))
+    success = np.asarray(plans.trees.success)
+    if not success.any():
+        raise HRRTError(failure_message(success, plans.trees.reason, config, scene.name))
+    length = np.asarray(plans.shortened.length)
+    best = int(np.argmin(np.where(success, length, np.inf)))
+    return HRRTResult(
+        waypoints=np.asarray(plans.waypoints[best]),
+        path=np.asarray(plans.shortened.points[best, : int(plans.shortened.n_points[best])]),
+        best_tree=best,
+        success=success,
+        reason=np.asarray(plans.trees.reason),
+        iterations=np.asarray(plans.trees.iterations),
+        n_nodes=np.asarray(plans.trees.n_nodes),
+        raw_length=np.asarray(plans.raw.length),
+        length=length,
+        config=config,
+    )
