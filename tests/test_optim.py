@@ -370,6 +370,18 @@ def test_optimize_result_packaging():
         == "batched"
 
 
+def test_initial_population_can_be_given():
+    start = np.linspace(-0.5, 1.5, 16 * N).reshape(16, N)
+    state = uo.init(jax.random.PRNGKey(3), zdt1, LOWER, UPPER, algorithm="nsga2", population=16,
+                    initial_x=start)
+    np.testing.assert_allclose(np.asarray(state.x), np.clip(start, 0, 1), rtol=1e-7)
+    np.testing.assert_allclose(np.asarray(state.f), np.asarray(zdt1(jnp.clip(start, 0, 1))[0]),
+                               rtol=1e-6)
+    with pytest.raises(ValueError, match="initial_x"):
+        uo.init(jax.random.PRNGKey(3), zdt1, LOWER, UPPER, algorithm="nsga2", population=16,
+                initial_x=start[:8])
+
+
 def test_bad_options_are_rejected():
     with pytest.raises(ValueError, match="decomposition"):
         uo.make_options("moead", decomposition="chebyshev")

@@ -77,7 +77,7 @@ def make_options(algorithm: str, options=None, **overrides):
 
 
 def init(key, evaluate: Evaluate, lower, upper, *, algorithm: str = "moead", population: int,
-         options=None, **overrides):
+         options=None, initial_x=None, **overrides):
     """Initial state of `algorithm`: a random population, evaluated once.
 
     Args:
@@ -88,6 +88,8 @@ def init(key, evaluate: Evaluate, lower, upper, *, algorithm: str = "moead", pop
       algorithm: "moead", "nsga2" or "pso".
       population: P (static).
       options, **overrides: see `make_options`.
+      initial_x: optional (P, n) first population (clipped to the bounds), e.g.
+        perturbations of a planner's path; None = uniform in the bounds.
 
     Returns:
       MOEADState, NSGA2State or PSOState (NamedTuples of arrays; `jax.vmap`
@@ -95,7 +97,7 @@ def init(key, evaluate: Evaluate, lower, upper, *, algorithm: str = "moead", pop
     """
     algorithm_ = _algorithm(algorithm)
     options = make_options(algorithm, options, **overrides)
-    return algorithm_.module.init(key, evaluate, lower, upper, population, options)
+    return algorithm_.module.init(key, evaluate, lower, upper, population, options, initial_x)
 
 
 def run(state, evaluate: Evaluate, lower, upper, *, generations: int, options=None, **overrides):
@@ -187,7 +189,8 @@ def make_result(state, history: dict, options=None, **overrides) -> OptimizeResu
 
 
 def optimize(evaluate: Evaluate, lower, upper, *, algorithm: str = "moead", population: int,
-             generations: int, seed: int = 0, options=None, **overrides) -> OptimizeResult:
+             generations: int, seed: int = 0, options=None, initial_x=None,
+             **overrides) -> OptimizeResult:
     """Minimise `evaluate` over the box [lower, upper]: init + run + make_result.
 
     Args:
@@ -199,13 +202,14 @@ def optimize(evaluate: Evaluate, lower, upper, *, algorithm: str = "moead", popu
       seed: PRNG seed (jax.random.PRNGKey(seed)).
       options, **overrides: algorithm options, see MOEADOptions,
         NSGA2Options, PSOOptions.
+      initial_x: optional (P, n) first population, see `init`.
 
     Returns:
       OptimizeResult.
     """
     options = make_options(algorithm, options, **overrides)
     state = init(jax.random.PRNGKey(seed), evaluate, lower, upper, algorithm=algorithm,
-                 population=population, options=options)
+                 population=population, options=options, initial_x=initial_x)
     state, history = run(state, evaluate, lower, upper, generations=generations, options=options)
     return make_result(state, history, options)
 

@@ -65,6 +65,43 @@ def uniform_population(key: Array, lower: Array, upper: Array, population: int) 
     return lower + u * (upper - lower)
 
 
+def first_population(key: Array, lower: Array, upper: Array, population: int, initial_x=None) -> Array:
+    """The initial population (P, n): `initial_x` clipped to the box when given (a seeded
+    start, e.g. from a planner), else uniform in the box."""
+    if initial_x is None:
+        return uniform_population(key, lower, upper, population)
+    initial_x = jnp.asarray(initial_x, lower.dtype)
+    if initial_x.shape != (population, lower.shape[0]):
+        raise ValueError(f"initial_x must have shape ({population}, {lower.shape[0]}), got {initial_x.shape}")
+    return jnp.clip(initial_x, lower, upper)
+
+
+@functools.partial(jax.jit, static_argnames=("evaluate", "population"))
+def initial_population(key: Array, evaluate: Evaluate, lower, upper, population: int,
+                       initial_x=None) -> tuple[Array, Array, Array, Array]:
+    """The first population, evaluated once, and the key the state keeps.
+
+    Only this small program depends on `evaluate`; each algorithm builds the
+    rest of its initial state in a second program that depends on shapes
+    alone, so that one compiles once for all problems of the same sizes.
+
+    Args:
+      key: PRNG key.
+      evaluate: the problem.
+      lower, upper: (n,) bounds.
+      population: P.
+      initial_x: optional (P, n) first population (see `first_population`).
+
+    Returns:
+      x (P, n), f (P, m), cv (P,), and the state's PRNG key.
+    """
+    lower, upper = as_bounds(lower, upper)
+    key_x, key_state = jax.random.split(key)
+    x = first_population(key_x, lower, upper, population, initial_x)           # (P, n)
+    f, cv = evaluate_population(evaluate, x)                                   # (P, m), (P,)
+    return x, f, cv, key_state
+
+
 def reference_point_from(f: Array, reference_point) -> Array:
     """The reference point the history's hypervolume uses, (m,).
 

@@ -46,8 +46,8 @@ from jax import Array
 from ur5jax.optim.archive import Archive, archive_init, archive_update
 from ur5jax.optim.cdp import cdp_best_index, cdp_better
 from ur5jax.optim.common import (
-    Evaluate, as_bounds, draw_uniforms, evaluate_population, make_run, random_index,
-    reference_point_from, register_options, uniform_population)
+    Evaluate, draw_uniforms, evaluate_population, initial_population, make_run, random_index,
+    reference_point_from, register_options)
 from ur5jax.optim.variation import de_rand_1, polynomial_mutation, sbx
 
 DECOMPOSITIONS = ("weighted_sum", "tchebycheff", "pbi")
@@ -224,8 +224,8 @@ def _nadir(state: MOEADState) -> Array:
                      jnp.max(finite_population, axis=0))
 
 
-def _init(key: Array, evaluate: Evaluate, lower, upper, population: int,
-          options: MOEADOptions) -> MOEADState:
+def init(key: Array, evaluate: Evaluate, lower, upper, population: int,
+         options: MOEADOptions, initial_x=None) -> MOEADState:
     """Initial MOEA/D state: uniform random population, evaluated once.
 
     Args:
@@ -234,21 +234,27 @@ def _init(key: Array, evaluate: Evaluate, lower, upper, population: int,
       lower, upper: (n,) bounds.
       population: P (static).
       options: MOEADOptions.
+      initial_x: optional (P, n) first population (clipped to the bounds), e.g.
+        perturbations of a planner's path; None = uniform in the bounds.
 
     Returns:
       MOEADState at generation 0; its archive holds the initial population's
       feasible non-dominated points.
     """
-    lower, upper = as_bounds(lower, upper)
-    key_x, key_state = jax.random.split(key)
-    x = uniform_population(key_x, lower, upper, population)                   # (P, n)
-    f, cv = evaluate_population(evaluate, x)                                   # (P, m), (P,)
+    x, f, cv, key_state = initial_population(key, evaluate, lower, upper, population, initial_x)
+    return _initial_state(x, f, cv, key_state, options)
+
+
+@jax.jit
+def _initial_state(x: Array, f: Array, cv: Array, key_state: Array,
+                   options: MOEADOptions) -> MOEADState:
+    """The rest of `init`: everything that does not need `evaluate`."""
     n, m = x.shape[1], f.shape[1]
-    size = options.neighbourhood or max(2, math.ceil(0.1 * population))
-    if not 2 <= size <= population:
-        raise ValueError(f"MOEA/D neighbourhood must be in [2, {population}], got {size}")
-    weights = uniform_weights(population, m)
-    capacity = options.archive_capacity or population
+    size = options.neighbourhood or max(2, math.ceil(0.1 * x.shape[0]))
+    if not 2 <= size <= x.shape[0]:
+        raise ValueError(f"MOEA/D neighbourhood must be in [2, {x.shape[0]}], got {size}")
+    weights = uniform_weights(x.shape[0], m)
+    capacity = options.archive_capacity or x.shape[0]
     archive = archive_update(archive_init(capacity, n, m, x.dtype), x, f, cv)
     return MOEADState(
         x=x, f=f, cv=cv,
@@ -260,9 +266,6 @@ def _init(key: Array, evaluate: Evaluate, lower, upper, population: int,
         key=key_state,
         generation=jnp.zeros((), jnp.int32),
     )
-
-
-init = jax.jit(_init, static_argnames=("evaluate", "population"))
 
 
 def _choose_parents(u_first: Array, u_second: Array, from_neighbours: Array,

@@ -25,8 +25,8 @@ from jax import Array
 from ur5jax.optim.archive import Archive, archive_init, archive_update
 from ur5jax.optim.cdp import constrained_domination_matrix
 from ur5jax.optim.common import (
-    Evaluate, as_bounds, draw_uniforms, evaluate_population, make_run, random_index,
-    reference_point_from, register_options, uniform_population)
+    Evaluate, draw_uniforms, evaluate_population, initial_population, make_run, random_index,
+    reference_point_from, register_options)
 from ur5jax.optim.ranking import crowding_distance, pareto_ranks
 from ur5jax.optim.variation import polynomial_mutation, sbx
 
@@ -78,8 +78,8 @@ class NSGA2State(NamedTuple):
     generation: Array
 
 
-def _init(key: Array, evaluate: Evaluate, lower, upper, population: int,
-          options: NSGA2Options) -> NSGA2State:
+def init(key: Array, evaluate: Evaluate, lower, upper, population: int,
+         options: NSGA2Options, initial_x=None) -> NSGA2State:
     """Initial NSGA-II state: uniform random population, evaluated and ranked.
 
     Args:
@@ -88,24 +88,27 @@ def _init(key: Array, evaluate: Evaluate, lower, upper, population: int,
       lower, upper: (n,) bounds.
       population: P (static).
       options: NSGA2Options.
+      initial_x: optional (P, n) first population (clipped to the bounds), e.g.
+        perturbations of a planner's path; None = uniform in the bounds.
 
     Returns:
       NSGA2State at generation 0.
     """
-    lower, upper = as_bounds(lower, upper)
-    key_x, key_state = jax.random.split(key)
-    x = uniform_population(key_x, lower, upper, population)                   # (P, n)
-    f, cv = evaluate_population(evaluate, x)
+    x, f, cv, key_state = initial_population(key, evaluate, lower, upper, population, initial_x)
+    return _initial_state(x, f, cv, key_state, options)
+
+
+@jax.jit
+def _initial_state(x: Array, f: Array, cv: Array, key_state: Array,
+                   options: NSGA2Options) -> NSGA2State:
+    """The rest of `init`: everything that does not need `evaluate`."""
     rank = pareto_ranks(constrained_domination_matrix(f, cv))                  # (P,)
-    capacity = options.archive_capacity or population
+    capacity = options.archive_capacity or x.shape[0]
     archive = archive_update(archive_init(capacity, x.shape[1], f.shape[1], x.dtype), x, f, cv)
     return NSGA2State(
         x=x, f=f, cv=cv, rank=rank, crowding=crowding_distance(f, rank), archive=archive,
         reference_point=reference_point_from(f, options.reference_point), key=key_state,
         generation=jnp.zeros((), jnp.int32))
-
-
-init = jax.jit(_init, static_argnames=("evaluate", "population"))
 
 
 def _tournament(u_a: Array, u_b: Array, rank: Array, crowding: Array) -> Array:

@@ -31,8 +31,8 @@ from jax.scipy.special import ndtri
 from ur5jax.optim.archive import Archive, archive_init, archive_update
 from ur5jax.optim.cdp import cdp_best_index, cdp_better, constrained_dominates
 from ur5jax.optim.common import (
-    Evaluate, as_bounds, draw_uniforms, evaluate_population, make_run, random_index,
-    reference_point_from, register_options, uniform_population)
+    Evaluate, draw_uniforms, evaluate_population, initial_population, make_run, random_index,
+    reference_point_from, register_options)
 
 
 @register_options
@@ -78,8 +78,8 @@ class PSOState(NamedTuple):
     generation: Array
 
 
-def _init(key: Array, evaluate: Evaluate, lower, upper, population: int,
-          options: PSOOptions) -> PSOState:
+def init(key: Array, evaluate: Evaluate, lower, upper, population: int,
+         options: PSOOptions, initial_x=None) -> PSOState:
     """Initial swarm: uniform random positions, evaluated once; pbest = x.
 
     Args:
@@ -88,22 +88,25 @@ def _init(key: Array, evaluate: Evaluate, lower, upper, population: int,
       lower, upper: (n,) bounds.
       population: P (static).
       options: PSOOptions.
+      initial_x: optional (P, n) first population (clipped to the bounds), e.g.
+        perturbations of a planner's path; None = uniform in the bounds.
 
     Returns:
       PSOState at generation 0.
     """
-    lower, upper = as_bounds(lower, upper)
-    key_x, key_state = jax.random.split(key)
-    x = uniform_population(key_x, lower, upper, population)                   # (P, n)
-    f, cv = evaluate_population(evaluate, x)
-    capacity = options.archive_capacity or population
+    x, f, cv, key_state = initial_population(key, evaluate, lower, upper, population, initial_x)
+    return _initial_state(x, f, cv, key_state, options)
+
+
+@jax.jit
+def _initial_state(x: Array, f: Array, cv: Array, key_state: Array,
+                   options: PSOOptions) -> PSOState:
+    """The rest of `init`: everything that does not need `evaluate`."""
+    capacity = options.archive_capacity or x.shape[0]
     archive = archive_update(archive_init(capacity, x.shape[1], f.shape[1], x.dtype), x, f, cv)
     return PSOState(x=x, f=f, cv=cv, best_x=x, best_f=f, best_cv=cv, archive=archive,
                     reference_point=reference_point_from(f, options.reference_point),
                     key=key_state, generation=jnp.zeros((), jnp.int32))
-
-
-init = jax.jit(_init, static_argnames=("evaluate", "population"))
 
 
 def _global_best(state: PSOState, u_leader: Array) -> Array:
