@@ -38,40 +38,43 @@ def _rnea(robot: Robot, q, qd, qdd):
       n_i = N_i + c_i x F_i + R_{i+1} n_{i+1} + p_{i+1} x (R_{i+1} f_{i+1})
       tau_i = s_i . n_i + armature_i qdd_i + damping_i qd_i
     with R_i, p_i the pose of body i in body i-1, s_i its joint axis, c_i its COM and I_i
-    its inertia about the COM.
+    its inertia about the COM.  Both passes are lax.scans over the joints: on XLA:CPU the
+    unrolled form compiled 5x slower and ran 9x slower (same process, 3e5 states).
     """
-    dof = robot.dof
     dtype = jnp.result_type(q, robot.mass)
-    w = jnp.zeros(3, dtype)
-    dw = jnp.zeros(3, dtype)
-    acc = -robot.gravity.astype(dtype)
-    rots, forces, moments = [], [], []
-    for i in range(dof):  # forward: velocities and accelerations, base to tip
-        rot = joint_rotation(robot.body_rot[i], robot.joint_axis[i], q[i])  # parent <- body i
+    zero = jnp.zeros(3, dtype)
+
+    def forward(carry, joint):  # base to tip: velocities, accelerations, body wrenches
+        w, dw, acc = carry
+        offset_rot, p, axis, qi, qdi, qddi, mass, c, inertia = joint
+        rot = joint_rotation(offset_rot, axis, qi)  # (3, 3) parent <- body i
         rot_t = rot.T
-        p = robot.body_pos[i]
-        axis = robot.joint_axis[i]
         acc = matvec3(rot_t, acc + jnp.cross(dw, p) + jnp.cross(w, jnp.cross(w, p)))
         w_in = matvec3(rot_t, w)
-        w = w_in + axis * qd[i]
-        dw = matvec3(rot_t, dw) + axis * qdd[i] + jnp.cross(w_in, axis * qd[i])
-        c = robot.com[i]
-        inertia = robot.inertia[i]
-        forces.append(robot.mass[i] * (acc + jnp.cross(dw, c) + jnp.cross(w, jnp.cross(w, c))))
-        moments.append(matvec3(inertia, dw) + jnp.cross(w, matvec3(inertia, w)))
-        rots.append(rot)
-    f = jnp.zeros(3, dtype)
-    n = jnp.zeros(3, dtype)
-    tau = [None] * dof
-    for i in reversed(range(dof)):  # backward: forces, tip to base
-        if i + 1 < dof:
-            f_child = matvec3(rots[i + 1], f)
-            n = matvec3(rots[i + 1], n) + jnp.cross(robot.body_pos[i + 1], f_child)
-            f = f_child
-        n = n + moments[i] + jnp.cross(robot.com[i], forces[i])
-        f = f + forces[i]
-        tau[i] = jnp.sum(robot.joint_axis[i] * n)
-    return jnp.stack(tau) + robot.armature * qdd + robot.damping * qd
+        w = w_in + axis * qdi
+        dw = matvec3(rot_t, dw) + axis * qddi + jnp.cross(w_in, axis * qdi)
+        force = mass * (acc + jnp.cross(dw, c) + jnp.cross(w, jnp.cross(w, c)))
+        moment = matvec3(inertia, dw) + jnp.cross(w, matvec3(inertia, w))
+        return (w, dw, acc), (rot, force, moment)
+
+    joints = (robot.body_rot, robot.body_pos, robot.joint_axis, q, qd, qdd, robot.mass, robot.com, robot.inertia)
+    _, (rots, forces, moments) = jax.lax.scan(forward, (zero, zero, -robot.gravity.astype(dtype)), joints)
+
+    # each joint's child (none after the last: a zero wrench is carried in)
+    child_rot = jnp.concatenate([rots[1:], jnp.zeros((1, 3, 3), dtype)])
+    child_pos = jnp.concatenate([robot.body_pos[1:], jnp.zeros((1, 3), dtype)])
+
+    def backward(carry, joint):  # tip to base: wrenches transmitted through the joints
+        f, n = carry
+        rot, p, force, moment, c, axis = joint
+        f_child = matvec3(rot, f)
+        n = matvec3(rot, n) + jnp.cross(p, f_child) + moment + jnp.cross(c, force)
+        f = f_child + force
+        return (f, n), jnp.sum(axis * n)
+
+    joints = (child_rot, child_pos, forces, moments, robot.com, robot.joint_axis)
+    _, tau = jax.lax.scan(backward, (zero, zero), joints, reverse=True)
+    return tau + robot.armature * qdd + robot.damping * qd
 
 
 _MJX_MODELS: dict = {}

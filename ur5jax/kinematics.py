@@ -78,16 +78,21 @@ def homogeneous(rot: jax.Array, pos: jax.Array) -> jax.Array:
 
 
 def _body_poses(robot: Robot, q: jax.Array):
-    """World rotation (dof, 3, 3) and origin (dof, 3) of every body, one state q (dof,)."""
-    rot = jnp.eye(3, dtype=q.dtype)
-    pos = jnp.zeros(3, dtype=q.dtype)
-    rots, poss = [], []
-    for i in range(robot.dof):  # unrolled: dof is a static 6
-        pos = pos + matvec3(rot, robot.body_pos[i])
-        rot = matmul3(rot, joint_rotation(robot.body_rot[i], robot.joint_axis[i], q[i]))
-        rots.append(rot)
-        poss.append(pos)
-    return jnp.stack(rots), jnp.stack(poss)
+    """World rotation (dof, 3, 3) and origin (dof, 3) of every body, one state q (dof,).
+
+    T_i = T_{i-1} [R_offset_i, p_i] Rot(axis_i, q_i), thesis (2-3), as a lax.scan over
+    the joints (compiles and runs faster on XLA:CPU than the unrolled product)."""
+
+    def step(carry, joint):
+        rot, pos = carry
+        offset_rot, offset_pos, axis, angle = joint
+        pos = pos + matvec3(rot, offset_pos)
+        rot = matmul3(rot, joint_rotation(offset_rot, axis, angle))
+        return (rot, pos), (rot, pos)
+
+    start = (jnp.eye(3, dtype=q.dtype), jnp.zeros(3, dtype=q.dtype))
+    _, (rots, poss) = jax.lax.scan(step, start, (robot.body_rot, robot.body_pos, robot.joint_axis, q))
+    return rots, poss
 
 
 def _link_frames(robot: Robot, q: jax.Array) -> jax.Array:

@@ -206,6 +206,13 @@ def score(robot: Robot, scene: Scene, encoding: Encoding, config: ProblemConfig,
     return score_trajectory(robot, scene, config, trajectory(robot, encoding, config, x))
 
 
+@functools.partial(jax.jit, static_argnames="config")
+def score_with_trajectory(robot: Robot, scene: Scene, encoding: Encoding, config: ProblemConfig, x):
+    """(Trajectory, PathScore) of one vector x (n,): what the sweep saves of a chosen path."""
+    traj = trajectory(robot, encoding, config, x)
+    return traj, score_trajectory(robot, scene, config, traj)
+
+
 def make_evaluator(
     robot: Robot, scene: Scene, encoding: Encoding, config: ProblemConfig = ProblemConfig(), *, breakdown: bool = False
 ) -> Callable:

@@ -1,0 +1,311 @@
+"""The sweep's configuration: one frozen dataclass tree, named presets, TOML and overrides.
+
+A configuration is built as  preset  ->  TOML file (tables merged over it)  ->
+`--key value` overrides (dotted keys for nested tables, e.g. `--problem.collision false`),
+each step through `dataclasses.replace`, and validated once.  The sweep writes the
+resolved tree back out (config.json) so that `--config DIR/config.json` reproduces a run.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import sys
+import typing
+from pathlib import Path
+
+from ur5jax.hrrt import HRRTConfig
+from ur5jax.problem import ProblemConfig
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+METHODS = ("direct", "incremental", "two_layer")
+ALGORITHM_NAMES = ("moead", "nsga2", "pso")
+INITIALISATIONS = ("uniform", "straight", "hrrt")
+
+
+class ConfigError(ValueError):
+    """A configuration is malformed or inconsistent; the message is one line."""
+
+
+@dataclasses.dataclass(frozen=True)
+class SweepConfig:
+    """Everything one sweep needs; a grid of methods x scenes x seeds.
+
+    methods: thesis methods (direct, incremental, two_layer).  scenes: shipped scene
+    names, TOML paths or "random:SEED".  algorithm and `options` (the optimiser's options
+    by name, e.g. {"decomposition": "pbi", "update": "batched"}).  n_waypoints N,
+    dq_max (rad), h_min / h_max (s) as in SPEC.md section 5.  initialisation: "uniform"
+    (the thesis: uniform in the bounds), "straight" (the straight joint-space line plus
+    Gaussian noise of `init_noise` rad) or "hrrt" (the HRRT path plus noise).
+    init_duration: total time (s) of the seeded paths.  chunk: generations per compiled
+    chunk, progress step and checkpoint.  reference_point: (time s, energy J) of the
+    summary's hypervolume; empty = 2 x the duration and 3 x the energy of the scene's
+    straight-line seed path (the same for all methods of a scene).  planner: the HRRT of
+    two_layer (and of initialisation "hrrt"), planner_trees trees grown at once.
+    """
+
+    preset: str = "quick"
+    methods: tuple = METHODS
+    scenes: tuple = ("thesis",)
+    seeds: tuple = (0,)
+    algorithm: str = "moead"
+    population: int = 50
+    generations: int = 100
+    chunk: int = 25
+    n_waypoints: int = 27
+    dq_max: float = 0.5
+    h_min: float = 0.01
+    h_max: float = 2.0
+    initialisation: str = "straight"
+    init_noise: float = 0.2
+    init_duration: float = 8.0
+    reference_point: tuple = ()
+    robot: str = ""
+    options: dict = dataclasses.field(default_factory=dict)
+    problem: ProblemConfig = ProblemConfig()
+    planner: HRRTConfig = HRRTConfig()
+    planner_trees: int = 64
+
+    def to_dict(self) -> dict:
+        return _to_plain(self)
+
+
+def _to_plain(value):
+    if dataclasses.is_dataclass(value):
+        return {f.name: _to_plain(getattr(value, f.name)) for f in dataclasses.fields(value)}
+    if isinstance(value, tuple):
+        return [_to_plain(v) for v in value]
+    if isinstance(value, dict):
+        return {k: _to_plain(v) for k, v in value.items()}
+    return value
+
+
+# ---------------------------------------------------------------------------- presets
+
+
+def quick() -> SweepConfig:
+    """Every method on the thesis scene at a small budget: minutes on a 2-core CPU."""
+    return SweepConfig(
+        preset="quick",
+        population=24,
+        generations=60,
+        chunk=20,
+        n_waypoints=6,
+        problem=ProblemConfig(samples_per_segment=4),
+        planner_trees=32,
+    )
+
+
+def thesis() -> SweepConfig:
+    """The thesis's setting (chapter 6): 2000 generations x 50, N = 27, K = 8."""
+    return SweepConfig(preset="thesis", population=50, generations=2000, chunk=100, n_waypoints=27)
+
+
+def large() -> SweepConfig:
+    """GPU-sized: populations of 1000 on every shipped scene, 8 seeds, sharded over devices."""
+    return SweepConfig(
+        preset="large",
+        scenes=("thesis", "shelf", "narrow_gap"),
+        seeds=tuple(range(8)),
+        population=1000,
+        generations=2000,
+        chunk=100,
+        n_waypoints=27,
+        planner_trees=256,
+    )
+
+
+PRESETS = {"quick": quick, "thesis": thesis, "large": large}
+
+
+# ---------------------------------------------------------------------------- building
+
+
+def _coerce(value, annotation, where: str):
+    """Convert a TOML/CLI value to the field's type, or raise ConfigError."""
+    origin = typing.get_origin(annotation)
+    if annotation in (int, "int"):
+        if isinstance(value, bool):
+            raise ConfigError(f"{where} must be an integer, got {value!r}")
+        if isinstance(value, str):
+            try:
+                value = int(value)
+            except ValueError:
+                raise ConfigError(f"{where} must be an integer, got {value!r}") from None
+        if isinstance(value, float) and value.is_integer():
+            value = int(value)
+        if not isinstance(value, int):
+            raise ConfigError(f"{where} must be an integer, got {value!r}")
+        return value
+    if annotation in (float, "float"):
+        if isinstance(value, bool):
+            raise ConfigError(f"{where} must be a number, got {value!r}")
+        try:
+            number = float(value)
+        except (TypeError, ValueError):
+            raise ConfigError(f"{where} must be a number, got {value!r}") from None
+        if not math.isfinite(number):
+            raise ConfigError(f"{where} must be finite, got {value!r}")
+        return number
+    if annotation in (bool, "bool"):
+        if isinstance(value, str) and value.lower() in ("true", "false", "1", "0", "yes", "no"):
+            return value.lower() in ("true", "1", "yes")
+        if not isinstance(value, bool):
+            raise ConfigError(f"{where} must be true or false, got {value!r}")
+        return value
+    if annotation in (str, "str"):
+        if not isinstance(value, str):
+            raise ConfigError(f"{where} must be a string, got {value!r}")
+        return value
+    if annotation in (tuple, "tuple") or origin is tuple:
+        if isinstance(value, str):
+            value = [v.strip() for v in value.split(",") if v.strip()]
+        if not isinstance(value, (list, tuple)):
+            raise ConfigError(f"{where} must be a list, got {value!r}")
+        return tuple(value)
+    if annotation in (dict, "dict"):
+        if isinstance(value, str):
+            try:
+                value = json.loads(value)
+            except json.JSONDecodeError:
+                raise ConfigError(f"{where} must be a table (JSON on the command line), got {value!r}") from None
+        if not isinstance(value, dict):
+            raise ConfigError(f"{where} must be a table, got {value!r}")
+        return dict(value)
+    return value
+
+
+def merge(config, data: dict, where: str = ""):
+    """`config` with the fields in `data` (nested dicts for nested dataclasses) replaced."""
+    if not isinstance(data, dict):
+        raise ConfigError(f"{where or 'configuration'} must be a table, got {data!r}")
+    fields = {f.name: f for f in dataclasses.fields(config)}
+    hints = typing.get_type_hints(type(config))
+    changes = {}
+    for key, value in data.items():
+        name = f"{where}.{key}" if where else key
+        if key not in fields:
+            raise ConfigError(f"unknown configuration key '{name}'; known: {', '.join(sorted(fields))}")
+        current = getattr(config, key)
+        if dataclasses.is_dataclass(current):
+            changes[key] = merge(current, value, name)
+        else:
+            changes[key] = _coerce(value, hints[key], name)
+    try:
+        return dataclasses.replace(config, **changes)
+    except (ValueError, TypeError) as err:
+        raise ConfigError(f"{where or 'configuration'}: {err}") from None
+
+
+def parse_overrides(pairs: list[str]) -> dict:
+    """['--a.b', 'v', '--c', 'w'] -> {'a': {'b': 'v'}, 'c': 'w'}; also --key=value."""
+    out: dict = {}
+    items = list(pairs)
+    while items:
+        token = items.pop(0)
+        if not token.startswith("--") or len(token) < 3:
+            raise ConfigError(f"expected an override --key value, got {token!r}")
+        key, sep, value = token[2:].partition("=")
+        if not sep:
+            if not items:
+                raise ConfigError(f"override --{key} needs a value")
+            value = items.pop(0)
+        node = out
+        parts = key.replace("-", "_").split(".")
+        for part in parts[:-1]:
+            node = node.setdefault(part, {})
+        node[parts[-1]] = value
+    return out
+
+
+def load_file(path: str | Path) -> dict:
+    """A TOML or JSON configuration file as a dict (ConfigError when it cannot be read)."""
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(f"configuration file {path} does not exist")
+    text = path.read_text()
+    try:
+        return json.loads(text) if path.suffix == ".json" else tomllib.loads(text)
+    except (json.JSONDecodeError, tomllib.TOMLDecodeError) as err:
+        raise ConfigError(f"{path}: malformed {'JSON' if path.suffix == '.json' else 'TOML'}: {err}") from None
+
+
+def build(preset: str | None = None, file: str | Path | None = None, overrides: list[str] = ()) -> SweepConfig:
+    """Preset -> file -> overrides, validated.  A saved config.json names its preset."""
+    data = load_file(file) if file is not None else {}
+    name = preset or data.get("preset") or "quick"
+    if name not in PRESETS:
+        raise ConfigError(f"unknown preset {name!r}; choose one of {', '.join(PRESETS)}")
+    config = PRESETS[name]()
+    if data:
+        config = merge(config, data)
+    config = merge(config, parse_overrides(list(overrides)))
+    config = dataclasses.replace(config, preset=name)
+    validate(config)
+    return config
+
+
+def validate(config: SweepConfig) -> None:
+    """Raise ConfigError naming the first inconsistency."""
+    if not config.methods:
+        raise ConfigError("methods must name at least one method")
+    for m in config.methods:
+        if m not in METHODS:
+            raise ConfigError(f"unknown method {m!r}; choose from {', '.join(METHODS)}")
+    if len(set(config.methods)) != len(config.methods):
+        raise ConfigError("methods lists a method twice")
+    if not config.scenes:
+        raise ConfigError("scenes must name at least one scene")
+    if not config.seeds:
+        raise ConfigError("seeds must list at least one seed")
+    for s in config.seeds:
+        if isinstance(s, bool) or not isinstance(s, int) or s < 0:
+            raise ConfigError(f"seeds must be non-negative integers, got {s!r}")
+    if len(set(config.seeds)) != len(config.seeds):
+        raise ConfigError("seeds lists a seed twice")
+    if config.algorithm not in ALGORITHM_NAMES:
+        raise ConfigError(f"unknown algorithm {config.algorithm!r}; choose from {', '.join(ALGORITHM_NAMES)}")
+    if config.population < 4:
+        raise ConfigError(f"population must be at least 4, got {config.population}")
+    if config.generations < 1:
+        raise ConfigError(f"generations must be at least 1, got {config.generations}")
+    if config.chunk < 1:
+        raise ConfigError(f"chunk must be at least 1, got {config.chunk}")
+    if config.n_waypoints < 1:
+        raise ConfigError(f"n_waypoints must be at least 1, got {config.n_waypoints}")
+    if not 0 < config.h_min < config.h_max:
+        raise ConfigError(f"need 0 < h_min < h_max, got h_min={config.h_min}, h_max={config.h_max}")
+    if not config.dq_max > 0:
+        raise ConfigError(f"dq_max must be positive, got {config.dq_max}")
+    if config.initialisation not in INITIALISATIONS:
+        raise ConfigError(f"unknown initialisation {config.initialisation!r}; choose from {', '.join(INITIALISATIONS)}")
+    if config.init_noise < 0:
+        raise ConfigError(f"init_noise must be >= 0, got {config.init_noise}")
+    if not config.init_duration > 0:
+        raise ConfigError(f"init_duration must be positive, got {config.init_duration}")
+    if config.reference_point:
+        if len(config.reference_point) != 2:
+            raise ConfigError(f"reference_point must be (time_s, energy_J), got {list(config.reference_point)}")
+        for v in config.reference_point:
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
+                raise ConfigError(f"reference_point entries must be positive numbers, got {list(config.reference_point)}")
+    if config.planner_trees < 1:
+        raise ConfigError(f"planner_trees must be at least 1, got {config.planner_trees}")
+    p = config.planner
+    for name in ("max_nodes", "max_iterations"):
+        if getattr(p, name) < 2:
+            raise ConfigError(f"planner.{name} must be at least 2, got {getattr(p, name)}")
+    for name in ("step", "resolution", "shortcut_max_length"):
+        if not getattr(p, name) > 0:
+            raise ConfigError(f"planner.{name} must be positive, got {getattr(p, name)}")
+    if not 0 <= p.goal_bias <= 1:
+        raise ConfigError(f"planner.goal_bias must be in [0, 1], got {p.goal_bias}")
+    if p.attraction < 0 or p.shortcut_iterations < 0:
+        raise ConfigError("planner.attraction and planner.shortcut_iterations must be >= 0")
+    if config.problem.backend == "mjx" and config.problem.samples_per_segment > 64:
+        raise ConfigError("problem.samples_per_segment > 64 with the mjx backend would not fit in memory")
