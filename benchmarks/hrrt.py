@@ -1,7 +1,7 @@
 """Heuristic RRT throughput: T trees on one scene grown, shortcut and resampled in one call.
 
-    python benchmarks/hrrt.py [--scene thesis] [--trees 100] [--seed 0] [--dtype float32]
-                              [--step 0.2] [--resolution 0.025] [--max-nodes 1024] ...
+    python -m benchmarks.hrrt [--scene thesis] [--trees 100] [--seed 0] [--dtype float32]
+                                [--step 0.2] [--resolution 0.025] [--max-nodes 1024] ...
 
 Compilation is timed apart (lower().compile()); the run time is the best of --repeats calls
 of the compiled function with fresh keys.  Reports the success rate and the joint-space

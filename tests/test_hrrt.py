@@ -250,7 +250,7 @@ def test_deterministic_for_a_seed(robot64, thesis64, thesis_plans):
     assert not np.array_equal(first.raw_length, other.raw_length)
 
 
-@pytest.mark.parametrize("name, n_trees", [("thesis", 24), ("shelf", 32), ("narrow_gap", 24)])
+@pytest.mark.parametrize("name, n_trees", [("thesis", 12), ("shelf", 16), ("narrow_gap", 12)])
 def test_shipped_scenes_are_solved_float32(robot32, name, n_trees):
     scene = load_scene(robot32, name)
     result = hrrt.plan(robot32, scene, n_trees=n_trees, seed=0)

@@ -10,9 +10,12 @@ in joint space, rad) and steers with the goal attraction of thesis (6-2):
 rho the step (rad), k_rho the attraction.  The step therefore has a length between
 rho |1 - k_rho| and rho (1 + k_rho); it is used as the thesis writes it unless
 `HRRTConfig.normalize_step` rescales it to exactly rho.  q_new is clipped to the joint
-bounds.  The edge q_near -> q_new is kept only if it is collision-free (below); when
-|q_goal - q_new| <= rho and the edge q_new -> q_goal is free too, the goal is appended and
-the tree stops (Table 6-2 steps 8-9; step 2 is the same test for the root).
+bounds.  The edge q_near -> q_new is kept only if it is collision-free (below).  When
+|q_goal - q_new| <= rho, the next iteration checks the edge q_new -> q_goal instead of
+sampling (one edge check per iteration); if it is free the goal is appended and the tree
+stops (Table 6-2 steps 8-9; step 2 is the same test for the root), else growth goes on.
+Table 6-2 measures that distance between flange positions x; here, as SPEC 8 asks, it is
+the joint-space distance, like every other distance of the tree.
 
 Sampling: q_rand is uniform in the joint bounds (Table 4-3: +-2 pi), or in the box spanned
 by q_start and q_goal widened by `sample_margin` rad per joint and cut to the bounds (keeps
@@ -28,15 +31,16 @@ by dq, any point of a link on body j >= i moves by at most R_i |dq_i| for joint 
 (`joint_reach`, m) bounds the distance of every capsule point distal to joint i from its
 axis; hence a point moves by at most w = sum_i R_i |dq_i| between two neighbouring states,
 the clearance varies by at most w, and the whole segment between two states of
-clearances c_k, c_{k+1} is free iff
+clearances c_k, c_{k+1} is free if
 
     c_k >= 0,  c_{k+1} >= 0,  c_k + c_{k+1} >= w.
 
 Buffers are fixed (max_nodes rows, static) and the loop is one `lax.while_loop`, so a tree
-is a pure function of its PRNG key and `jax.vmap` grows hundreds at once.  A tree holds at
+is a pure function of its PRNG key; `grow_trees` grows hundreds at once (the one-tree step
+vmapped inside one loop).  A tree holds at
 most max_nodes - 1 nodes before the goal (one row stays free for it); it stops with
 Reason.BUFFER_FULL when they are used up, with Reason.ITERATION_CAP after max_iterations
-samples, with Reason.SUCCESS when the goal is joined.
+iterations (samples and join attempts), with Reason.SUCCESS when the goal is joined.
 
 After growth: the path is read back through the parent indices, shortened by random
 shortcuts (two path nodes joined by a straight edge when it is free), and resampled to N
@@ -96,7 +100,7 @@ class Reason(enum.IntEnum):
 
     SUCCESS = 0  # the goal was joined
     BUFFER_FULL = 1  # max_nodes - 1 nodes grown, no row left but the goal's
-    ITERATION_CAP = 2  # max_iterations samples drawn
+    ITERATION_CAP = 2  # max_iterations iterations done
 
 
 @dataclasses.dataclass(frozen=True)
@@ -114,7 +118,8 @@ class HRRTConfig:
         sample_margin: None: q_rand uniform in the joint bounds; a number (rad): uniform in
             the start-goal box widened by it per joint, cut to the bounds.
         max_nodes: node buffer rows per tree (static), the goal included.
-        max_iterations: samples per tree before it gives up (static).
+        max_iterations: iterations (each one sample or one goal-join attempt) per tree
+            before it gives up (static).
         resolution: largest joint-space distance between checked states of an edge, rad.
         certified: also prove the gaps between checked states free (module docstring).
         shortcut_iterations: random shortcut attempts per path (static).
@@ -170,7 +175,7 @@ class Tree(NamedTuple):
 
     nodes (max_nodes, 6) rad: rows >= n_nodes are zero.  parents (max_nodes,) int32: the
     row of each node's parent, -1 for the root and unused rows.  n_nodes () int32, the goal
-    included when joined.  iterations () int32 samples drawn.  success () bool.
+    included when joined.  iterations () int32 loop iterations run.  success () bool.
     reason () int32, a Reason.
     """
 
