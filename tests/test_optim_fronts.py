@@ -66,7 +66,11 @@ def test_known_front_is_reached(problem, variant):
     assert result.update == options.get("update", "batched")
 
 
-@pytest.mark.parametrize("variant", sorted(VARIANTS))
+@pytest.mark.parametrize("variant", [
+    "moead-sequential", "nsga2",
+    # The batched CDP replacement is checked against a naive loop in
+    # test_optim.py; its constrained run only adds time (kept for -m slow).
+    pytest.param("moead-batched", marks=pytest.mark.slow)])
 def test_constrained_front_is_reached(variant):
     """constrained_circle: the unconstrained optimum (0, 0) is infeasible and the
     front is the constraint boundary |f| = 1; CDP must hold the population on
@@ -80,6 +84,7 @@ def test_constrained_front_is_reached(variant):
     assert result.history["feasible_fraction"][-1] > 0.5
 
 
+@pytest.mark.slow   # keeps the default run near two minutes on 2 CPU cores
 def test_pso_reaches_zdt1_front_from_archive_leaders():
     check_front(solve("zdt1", "pso", {}), "zdt1")
 
