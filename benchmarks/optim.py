@@ -38,6 +38,10 @@ def zdt1_numpy(x):
     return np.stack([x[:, 0], g * (1.0 - np.sqrt(x[:, 0] / g))], axis=1), np.zeros(x.shape[0])
 
 
+# Both sides report the archive's hypervolume against this point, so the last
+# column says whether they reached fronts of the same quality.
+REFERENCE_POINT = np.array([1.1, 10.0])
+
 # ------------------------------------------------------------ NumPy MOEA/D
 
 
@@ -98,7 +102,7 @@ class NumpyMOEAD:
         self.capacity = capacity
         self.archive_x, self.archive_f = np.zeros((0, n)), np.zeros((0, 2))
         self.archive(self.x, self.f, self.cv)
-        self.reference = self.f.max(0) + 0.1 * (self.f.max(0) - self.f.min(0))
+        self.reference = REFERENCE_POINT
         self.history = []
 
     def archive(self, x, f, cv):
@@ -154,7 +158,7 @@ class NumpyMOEAD:
 
 def time_jax(update, population, n, generations):
     lower, upper = jnp.zeros(n), jnp.ones(n)
-    options = moead.MOEADOptions(update=update)
+    options = moead.MOEADOptions(update=update, reference_point=tuple(REFERENCE_POINT))
     start = time.perf_counter()
     state = moead.init(jax.random.PRNGKey(0), zdt1_jax, lower, upper, population, options)
     jax.block_until_ready(state)
@@ -191,7 +195,7 @@ def main():
     print(f"MOEA/D on ZDT1, P = {args.population}, n = {args.n}, {args.generations} generations, "
           f"jax {jax.__version__} on {jax.devices()[0].platform} "
           f"({'float64' if jax.config.jax_enable_x64 else 'float32'})")
-    print(f"| implementation | compile (s) | generations/s | vs NumPy | final HV (own ref.) |")
+    print(f"| implementation | compile (s) | generations/s | vs NumPy | final HV, ref (1.1, 10) |")
     print(f"|---|---|---|---|---|")
     for name, compile_s, rate, hv in rows:
         print(f"| {name} | {compile_s} | {rate:,.0f} | {rate / numpy_rate:.1f}x | {hv:.4f} |")
