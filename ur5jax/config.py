@@ -50,9 +50,9 @@ class SweepConfig:
     """
 
     preset: str = "quick"
-    methods: tuple = METHODS
-    scenes: tuple = ("thesis",)
-    seeds: tuple = (0,)
+    methods: tuple[str, ...] = METHODS
+    scenes: tuple[str, ...] = ("thesis",)
+    seeds: tuple[int, ...] = (0,)
     algorithm: str = "moead"
     population: int = 50
     generations: int = 100
@@ -64,7 +64,7 @@ class SweepConfig:
     initialisation: str = "straight"
     init_noise: float = 0.2
     init_duration: float = 8.0
-    reference_point: tuple = ()
+    reference_point: tuple[float, ...] = ()
     robot: str = ""
     options: dict = dataclasses.field(default_factory=dict)
     problem: ProblemConfig = ProblemConfig()
@@ -167,6 +167,9 @@ def _coerce(value, annotation, where: str):
             value = [v.strip() for v in value.split(",") if v.strip()]
         if not isinstance(value, (list, tuple)):
             raise ConfigError(f"{where} must be a list, got {value!r}")
+        element = typing.get_args(annotation)[:1]
+        if element and element[0] is not Ellipsis:
+            return tuple(_coerce(v, element[0], f"{where}[{k}]") for k, v in enumerate(value))
         return tuple(value)
     if annotation in (dict, "dict"):
         if isinstance(value, str):

@@ -123,13 +123,15 @@ def _jsonable(data):
 
 
 def _shard(tree, n_batch: int):
-    """Place the leading (seed) axis across the devices when it divides evenly."""
+    """Place the leading (seed) axis across the devices when it divides evenly; the
+    compiled init and chunks then run each device's seeds there (jax.sharding).
+    Returns (tree, number of devices used)."""
     devices = jax.devices()
     if len(devices) < 2 or n_batch % len(devices):
-        return tree
+        return tree, 1
     mesh = jax.sharding.Mesh(np.array(devices), ("seeds",))
     sharding = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("seeds"))
-    return jax.device_put(tree, sharding)
+    return jax.device_put(tree, sharding), len(devices)
 
 
 def reference_point(prep: Prepared, scene_name: str) -> np.ndarray:
@@ -172,7 +174,7 @@ def run_group(prep: Prepared, method_name: str, scene_name: str, progress) -> li
             duration=cfg.init_duration,
         )
     )(init_keys)
-    x0, run_keys = _shard((x0, run_keys), len(cfg.seeds))
+    (x0, run_keys), n_devices = _shard((x0, run_keys), len(cfg.seeds))
 
     init_fn = jax.jit(jax.vmap(lambda k, x: optim.init(
         k, method.evaluate, lower, upper, algorithm=cfg.algorithm, population=cfg.population,
@@ -229,6 +231,7 @@ def run_group(prep: Prepared, method_name: str, scene_name: str, progress) -> li
             "wall_s": wall_s,
             "compile_s": compile_s,
             "batched_seeds": n_seeds,
+            "devices": n_devices,
             "hypervolume": float(hypervolume(front, ref)) if len(front) else 0.0,
             "reference_point": [float(v) for v in ref],
             "n_feasible": int(np.sum(res.cv <= 0)),

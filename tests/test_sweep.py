@@ -1,0 +1,192 @@
+"""The sweep CLI: bad input exits 2 before any work; outputs; resume after a crash; sharding."""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from ur5jax import config as config_lib
+from ur5jax import results, sweep
+
+TINY = ["--population", "6", "--generations", "4", "--chunk", "2", "--n_waypoints", "2",
+        "--problem.samples_per_segment", "2", "--planner_trees", "4", "--init_duration", "6"]
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def run_main(args, capsys):
+    code = sweep.main(args)
+    captured = capsys.readouterr()
+    return code, captured.err
+
+
+def write(path: Path, text: str) -> Path:
+    path.write_text(text)
+    return path
+
+
+BAD_SCENE = """
+start = { q = [0.4928, -1.8067, -1.6863, 1.9222, 1.5708, 1.0780] }
+goal = { q = [1.6243, 2.2188, 0.7098, 1.7838, 1.5708, -0.0535] }
+floor_height = -0.9
+[[obstacles]]
+spheres = [[%s]]
+"""
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--preset", "huge"], "unknown preset 'huge'"),
+        (["--populaton", "10"], "unknown configuration key 'populaton'"),
+        (["--population", "many"], "population must be an integer"),
+        (["--init_noise", "nan"], "init_noise must be finite"),
+        (["--h_min", "3.0"], "need 0 < h_min < h_max"),
+        (["--methods", "direct,teleport"], "unknown method 'teleport'"),
+        (["--problem.energy", "signed"], "energy must be one of"),
+        (["--problem.collision", "maybe"], "problem.collision must be true or false"),
+        (["--scenes", "atlantis"], "unknown scene 'atlantis'"),
+        (["--robot", "/nonexistent/ur5.xml"], "cannot load MJCF"),
+        (["--generations"], "needs a value"),
+        (["--reference_point", "1"], "reference_point must be"),
+    ],
+)
+def test_bad_input_exits_2_with_one_line_and_writes_nothing(tmp_path, capsys, args, message):
+    out = tmp_path / "out"
+    code, err = run_main(args + ["--out", str(out)], capsys)
+    assert code == 2
+    lines = [line for line in err.splitlines() if line.strip()]
+    assert len(lines) == 1 and message in lines[0] and lines[0].startswith("ur5jax.sweep: error:")
+    assert not out.exists()
+
+
+@pytest.mark.parametrize(
+    "sphere, message",
+    [
+        ("0.0, 0.5, 0.5, -0.1", "radius must be positive"),
+        ("0.0, 0.5, nan, 0.1", "NaN"),
+        ("0.38, 0.08, 0.45, 0.1", "start state is in collision"),
+        ("0.5, 0.5", "4 numbers"),
+    ],
+)
+def test_bad_scene_files(tmp_path, capsys, sphere, message):
+    scene = write(tmp_path / "bad.toml", BAD_SCENE % sphere)
+    code, err = run_main(["--scenes", str(scene), "--out", str(tmp_path / "out")], capsys)
+    assert code == 2 and message in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "out").exists()
+
+
+def test_bad_scene_goals_and_files(tmp_path, capsys):
+    unreachable = write(tmp_path / "far.toml", BAD_SCENE.replace("[[obstacles]]\nspheres = [[%s]]\n", "").replace(
+        "goal = { q = [1.6243, 2.2188, 0.7098, 1.7838, 1.5708, -0.0535] }", "goal = { position = [2.5, 0.0, 0.3] }"))
+    out_of_bounds = write(tmp_path / "oob.toml", BAD_SCENE.replace("[[obstacles]]\nspheres = [[%s]]\n", "").replace("0.4928", "7.5"))
+    broken_config = write(tmp_path / "broken.toml", "population = [\n")
+    broken_mjcf = write(tmp_path / "broken.xml", "<mujoco><worldbody><body></mujoco>")
+    for args, message in [
+        (["--scenes", str(unreachable)], "unreachable"),
+        (["--scenes", str(out_of_bounds)], "outside"),
+        (["--config", str(broken_config)], "malformed TOML"),
+        (["--config", str(tmp_path / "missing.toml")], "does not exist"),
+        (["--robot", str(broken_mjcf)], "cannot load MJCF"),
+    ]:
+        code, err = run_main(args + ["--out", str(tmp_path / "out")], capsys)
+        assert code == 2 and message in err and len(err.strip().splitlines()) == 1, (args, err)
+    assert not (tmp_path / "out").exists()
+
+
+def test_config_file_and_overrides_compose(tmp_path):
+    file = write(tmp_path / "c.toml", 'preset = "thesis"\ngenerations = 7\n[problem]\ncollision = false\n[options]\nupdate = "batched"\n')
+    cfg = config_lib.build(None, file, ["--population", "12", "--problem.samples_per_segment", "3"])
+    assert (cfg.preset, cfg.generations, cfg.population, cfg.n_waypoints) == ("thesis", 7, 12, 27)
+    assert cfg.problem.collision is False and cfg.problem.samples_per_segment == 3
+    assert cfg.options == {"update": "batched"}
+    saved = tmp_path / "config.json"
+    results.write_json(saved, cfg.to_dict())
+    assert config_lib.build(None, saved) == cfg  # the saved configuration reproduces the run
+
+
+def fronts(out: Path):
+    summary = json.loads((out / "summary.json").read_text())
+    return {(r["method"], r["scene"], r["seed"]): np.asarray(r["front"]) for r in summary["runs"]}
+
+
+@pytest.fixture(scope="module")
+def tiny_sweep(tmp_path_factory):
+    out = tmp_path_factory.mktemp("sweep") / "clean"
+    assert sweep.main(TINY + ["--methods", "direct,two_layer", "--out", str(out)]) == 0
+    return out
+
+
+def test_sweep_writes_every_output(tiny_sweep):
+    for name in ["config.json", "summary.json", "fronts.csv", "report.md", "fronts.png", "hypervolume.png",
+                 "profiles.png", "arm_thesis.png"]:
+        assert (tiny_sweep / name).is_file(), name
+    summary = json.loads((tiny_sweep / "summary.json").read_text())
+    assert set(summary) >= {"config", "runs"}
+    fields = {"method", "scene", "seed", "population", "generations", "evaluations", "wall_s", "compile_s",
+              "hypervolume", "reference_point", "n_feasible", "front"}
+    for run in summary["runs"]:
+        assert fields <= set(run)
+        assert run["evaluations"] == 6 * 5
+        assert run["compile_s"] < run["wall_s"]
+    with np.load(tiny_sweep / "paths" / "two_layer-thesis-seed0.npz") as data:
+        assert data["q"].shape[1] == 6 and data["tau"].shape == data["q"].shape
+        assert data["intervals"].shape == (3,) and data["waypoints"].shape == (4, 6)
+    assert "| two_layer | thesis | 0 |" in (tiny_sweep / "report.md").read_text()
+    assert not any((tiny_sweep / "groups").glob("*/checkpoints"))  # cleaned after each group
+
+
+def test_rerun_of_a_finished_sweep_keeps_results_and_other_config_is_refused(tiny_sweep, capsys):
+    before = fronts(tiny_sweep)
+    assert sweep.main(TINY + ["--methods", "direct,two_layer", "--out", str(tiny_sweep)]) == 0
+    after = fronts(tiny_sweep)
+    assert before.keys() == after.keys() and all(np.array_equal(before[k], after[k]) for k in before)
+    code, err = run_main(TINY + ["--methods", "direct", "--out", str(tiny_sweep)], capsys)
+    assert code == 2 and "another configuration" in err
+
+
+def test_crash_after_a_checkpoint_then_resume_equals_clean_run(tiny_sweep, tmp_path, monkeypatch):
+    out = tmp_path / "crashed"
+    real_save = results.Checkpointer.save
+    calls = []
+
+    def crash_after_first(self, step, tree):
+        real_save(self, step, tree)
+        calls.append(step)
+        if len(calls) == 3:  # the second group's first chunk is on disk
+            raise KeyboardInterrupt("simulated kill")
+
+    monkeypatch.setattr(results.Checkpointer, "save", crash_after_first)
+    with pytest.raises(KeyboardInterrupt):
+        sweep.main(TINY + ["--methods", "direct,two_layer", "--out", str(out)])
+    assert not (out / "summary.json").exists()
+    assert (out / "groups" / "two_layer-thesis" / "checkpoints").is_dir()
+    monkeypatch.setattr(results.Checkpointer, "save", real_save)
+    assert sweep.main(TINY + ["--methods", "direct,two_layer", "--out", str(out), "--resume"]) == 0
+    clean, resumed = fronts(tiny_sweep), fronts(out)
+    assert clean.keys() == resumed.keys()
+    for key in clean:
+        np.testing.assert_array_equal(resumed[key], clean[key])
+
+
+def test_seeds_shard_over_four_host_devices(tmp_path):
+    """XLA_FLAGS gives 4 CPU devices: 4 seeds run one per device and match 1 device."""
+    script = (
+        "import sys, ur5jax.sweep as s; sys.exit(s.main(sys.argv[1:]))"
+    )
+    common = TINY + ["--methods", "direct", "--seeds", "0,1,2,3", "--generations", "2"]
+    outs = {}
+    for devices in (4, 1):
+        env = {**os.environ, "XLA_FLAGS": f"--xla_force_host_platform_device_count={devices}", "JAX_PLATFORMS": "cpu"}
+        outs[devices] = tmp_path / f"d{devices}"
+        done = subprocess.run([sys.executable, "-c", script, *common, "--out", str(outs[devices])], env=env,
+                              cwd=ROOT, capture_output=True, text=True, timeout=600)
+        assert done.returncode == 0, done.stderr[-2000:]
+    summary = json.loads((outs[4] / "summary.json").read_text())
+    assert len(summary["devices"]) == 4 and all(r["devices"] == 4 for r in summary["runs"])
+    a, b = fronts(outs[4]), fronts(outs[1])
+    for key in a:
+        np.testing.assert_allclose(a[key], b[key], rtol=1e-6)
