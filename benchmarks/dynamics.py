@@ -1,6 +1,6 @@
 """Inverse-dynamics throughput: rnea vs mjx.inverse vs MuJoCo C mj_inverse in a Python loop.
 
-    python benchmarks/dynamics.py [--batch 100000] [--dtype float32]
+    python -m benchmarks.dynamics [--batch 100000] [--dtype float32]
 
 All three run on the same random states in one process; compile time is reported apart.
 The ratio column is calls/s relative to mjx (SPEC.md section 4; issue target: rnea >= 20x

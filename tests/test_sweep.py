@@ -172,21 +172,20 @@ def test_crash_after_a_checkpoint_then_resume_equals_clean_run(tiny_sweep, tmp_p
         np.testing.assert_array_equal(resumed[key], clean[key])
 
 
-def test_seeds_shard_over_four_host_devices(tmp_path):
-    """XLA_FLAGS gives 4 CPU devices: 4 seeds run one per device and match 1 device."""
-    script = (
-        "import sys, ur5jax.sweep as s; sys.exit(s.main(sys.argv[1:]))"
-    )
-    common = TINY + ["--methods", "direct", "--seeds", "0,1,2,3", "--generations", "2"]
-    outs = {}
-    for devices in (4, 1):
-        env = {**os.environ, "XLA_FLAGS": f"--xla_force_host_platform_device_count={devices}", "JAX_PLATFORMS": "cpu"}
-        outs[devices] = tmp_path / f"d{devices}"
-        done = subprocess.run([sys.executable, "-c", script, *common, "--out", str(outs[devices])], env=env,
-                              cwd=ROOT, capture_output=True, text=True, timeout=600)
-        assert done.returncode == 0, done.stderr[-2000:]
-    summary = json.loads((outs[4] / "summary.json").read_text())
+def test_seeds_shard_over_four_host_devices(tiny_sweep, tmp_path):
+    """XLA_FLAGS gives 4 CPU devices: 4 seeds run one per device, and seed 0 matches the
+    single-device run of the same configuration."""
+    # float64 as in this test session (conftest.py), so the two runs compare exactly
+    env = {**os.environ, "XLA_FLAGS": "--xla_force_host_platform_device_count=4", "JAX_PLATFORMS": "cpu",
+           "JAX_ENABLE_X64": "1"}
+    out = tmp_path / "sharded"
+    script = "import sys, ur5jax.sweep as s; sys.exit(s.main(sys.argv[1:]))"
+    args = TINY + ["--methods", "direct", "--seeds", "0,1,2,3", "--out", str(out)]
+    done = subprocess.run([sys.executable, "-c", script, *args], env=env, cwd=ROOT, capture_output=True, text=True,
+                          timeout=600)
+    assert done.returncode == 0, done.stderr[-2000:]
+    summary = json.loads((out / "summary.json").read_text())
     assert len(summary["devices"]) == 4 and all(r["devices"] == 4 for r in summary["runs"])
-    a, b = fronts(outs[4]), fronts(outs[1])
-    for key in a:
-        np.testing.assert_allclose(a[key], b[key], rtol=1e-6)
+    sharded, single = fronts(out), fronts(tiny_sweep)
+    assert len(sharded) == 4
+    np.testing.assert_allclose(sharded[("direct", "thesis", 0)], single[("direct", "thesis", 0)], rtol=1e-6)

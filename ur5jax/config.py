@@ -92,10 +92,10 @@ def quick() -> SweepConfig:
     """Every method on the thesis scene at a small budget: minutes on a 2-core CPU."""
     return SweepConfig(
         preset="quick",
-        population=24,
-        generations=60,
-        chunk=20,
-        n_waypoints=6,
+        population=40,
+        generations=150,
+        chunk=50,
+        n_waypoints=8,
         problem=ProblemConfig(samples_per_segment=4),
         planner_trees=32,
     )
