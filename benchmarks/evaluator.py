@@ -42,8 +42,14 @@ def main() -> None:
         return np.clip(x, np.asarray(enc.lower), np.asarray(enc.upper)).astype(np.float32)
 
     rows = []
-    evaluate = problem.make_evaluator(robot, scene, enc, cfg)
-    for p in [int(v) for v in args.populations.split(",")]:
+    blocked = problem.make_evaluator(robot, scene, enc, cfg)
+    whole = problem.make_evaluator(robot, scene, enc, cfg, block_size=None)
+    block = problem.default_block_size()
+    sizes = [int(v) for v in args.populations.split(",")]
+    runs = [(f"ur5jax, blocks of {block}" if block else "ur5jax, one vmap", blocked, p) for p in sizes]
+    if block is not None:  # the same evaluator as one vmap over the largest population
+        runs.append(("ur5jax, one vmap", whole, max(sizes)))
+    for label, evaluate, p in runs:
         x = jnp.asarray(population(p))
         start = time.perf_counter()
         compiled = evaluate.lower(x).compile()
@@ -55,12 +61,12 @@ def main() -> None:
             f, cv = compiled(x)
             cv.block_until_ready()
             best = min(best, time.perf_counter() - start)
-        rows.append([f"ur5jax (jit+vmap, float32)", p, compile_s, best, p / best])
+        rows.append([f"{label} (float32)", p, compile_s, best, p / best])
 
     xs = population(args.reference_paths)
     start = time.perf_counter()
     for x in xs:
-        waypoints, intervals = encodings.decode(enc, jnp.asarray(x, jnp.float64))
+        waypoints, intervals = encodings.decode(enc, jnp.asarray(x))
         evaluate_path(robot.mj_model, np.asarray(scene.centres, float), np.asarray(scene.radii, float),
                       float(scene.floor_height), np.asarray(waypoints), np.asarray(intervals), k=args.samples)
     ref_s = time.perf_counter() - start

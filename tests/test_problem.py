@@ -138,3 +138,15 @@ def test_config_rejects_bad_values():
         problem.ProblemConfig(energy="signed")
     with pytest.raises(ValueError, match="samples_per_segment"):
         problem.ProblemConfig(samples_per_segment=0)
+
+
+def test_blocked_evaluation_equals_one_vmap(robot64, thesis):
+    enc = encodings.make_encoding("direct", 3, thesis.q_start, thesis.q_goal)
+    cfg = problem.ProblemConfig(samples_per_segment=4)
+    rng = np.random.default_rng(3)
+    base = np.asarray(encodings.initial_guess(enc, 4.0))
+    xs = jnp.asarray(np.clip(base + rng.normal(0, 0.2, (7, base.size)), enc.lower, enc.upper))
+    whole = problem.make_evaluator(robot64, thesis, enc, cfg, block_size=None)(xs)
+    blocked = problem.make_evaluator(robot64, thesis, enc, cfg, block_size=3)(xs)  # 7 = 3 + 3 + 1
+    for a, b in zip(whole, blocked):
+        np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-15)

@@ -18,14 +18,23 @@ import jax
 import jax.numpy as jnp
 import mujoco
 
-from ur5jax.kinematics import joint_rotation, matvec3
+from ur5jax.kinematics import joint_rotation, matmul3, matvec3
 from ur5jax.robot import Robot
 
 BACKENDS = ("rnea", "mjx")
 
 
 def _rnea(robot: Robot, q, qd, qdd):
-    """Newton-Euler for one state (dof,) each -> tau (dof,) in N m.
+    """Newton-Euler torques (dof,) for one state; see `_rnea_with_poses`."""
+    return _rnea_with_poses(robot, q, qd, qdd)[0]
+
+
+def _rnea_with_poses(robot: Robot, q, qd, qdd):
+    """Newton-Euler for one state (dof,) each -> (tau (dof,) N m, world rotations
+    (dof, 3, 3), world origins (dof, 3) of the bodies).
+
+    The forward pass composes each body's pose anyway, so it also returns the forward
+    kinematics (kinematics._body_poses) for the collision check at no extra pass.
 
     Forward pass (body frames, Featherstone 2008 Table 5.1, in 3-vector form):
       w_i  = R_i^T w_{i-1} + s_i qd_i
@@ -45,9 +54,11 @@ def _rnea(robot: Robot, q, qd, qdd):
     zero = jnp.zeros(3, dtype)
 
     def forward(carry, joint):  # base to tip: velocities, accelerations, body wrenches
-        w, dw, acc = carry
+        w, dw, acc, world_rot, world_pos = carry
         offset_rot, p, axis, qi, qdi, qddi, mass, c, inertia = joint
         rot = joint_rotation(offset_rot, axis, qi)  # (3, 3) parent <- body i
+        world_pos = world_pos + matvec3(world_rot, p)  # thesis (2-3)
+        world_rot = matmul3(world_rot, rot)
         rot_t = rot.T
         acc = matvec3(rot_t, acc + jnp.cross(dw, p) + jnp.cross(w, jnp.cross(w, p)))
         w_in = matvec3(rot_t, w)
@@ -55,10 +66,11 @@ def _rnea(robot: Robot, q, qd, qdd):
         dw = matvec3(rot_t, dw) + axis * qddi + jnp.cross(w_in, axis * qdi)
         force = mass * (acc + jnp.cross(dw, c) + jnp.cross(w, jnp.cross(w, c)))
         moment = matvec3(inertia, dw) + jnp.cross(w, matvec3(inertia, w))
-        return (w, dw, acc), (rot, force, moment)
+        return (w, dw, acc, world_rot, world_pos), (rot, force, moment, world_rot, world_pos)
 
     joints = (robot.body_rot, robot.body_pos, robot.joint_axis, q, qd, qdd, robot.mass, robot.com, robot.inertia)
-    _, (rots, forces, moments) = jax.lax.scan(forward, (zero, zero, -robot.gravity.astype(dtype)), joints)
+    start = (zero, zero, -robot.gravity.astype(dtype), jnp.eye(3, dtype=dtype), zero)
+    _, (rots, forces, moments, world_rots, world_poss) = jax.lax.scan(forward, start, joints)
 
     # each joint's child (none after the last: a zero wrench is carried in)
     child_rot = jnp.concatenate([rots[1:], jnp.zeros((1, 3, 3), dtype)])
@@ -74,7 +86,7 @@ def _rnea(robot: Robot, q, qd, qdd):
 
     joints = (child_rot, child_pos, forces, moments, robot.com, robot.joint_axis)
     _, tau = jax.lax.scan(backward, (zero, zero), joints, reverse=True)
-    return tau + robot.armature * qdd + robot.damping * qd
+    return tau + robot.armature * qdd + robot.damping * qd, world_rots, world_poss
 
 
 _MJX_MODELS: dict = {}

@@ -39,7 +39,7 @@ import jax
 import jax.numpy as jnp
 
 from ur5jax import collision, kinematics, spline
-from ur5jax.dynamics import BACKENDS, _mjx_inverse, _rnea
+from ur5jax.dynamics import BACKENDS, _mjx_inverse, _rnea_with_poses
 from ur5jax.encodings import Encoding, decode
 from ur5jax.robot import Robot
 from ur5jax.scene import Scene, capsules_from_poses
@@ -100,7 +100,8 @@ class ProblemConfig:
 
 class Trajectory(NamedTuple):
     """A sampled path: t (S,) s, q (S, 6) rad, qd (S, 6) rad/s, qdd (S, 6) rad/s^2,
-    tau (S, 6) N m, weights (S,) s (trapezoid), waypoints (N+2, 6), intervals (N+1,)."""
+    tau (S, 6) N m, weights (S,) s (trapezoid), waypoints (N+2, 6), intervals (N+1,),
+    and the bodies' world poses body_rot (S, 6, 3, 3), body_pos (S, 6, 3)."""
 
     t: jax.Array
     q: jax.Array
@@ -110,6 +111,8 @@ class Trajectory(NamedTuple):
     weights: jax.Array
     waypoints: jax.Array
     intervals: jax.Array
+    body_rot: jax.Array
+    body_pos: jax.Array
 
 
 class PathScore(NamedTuple):
@@ -126,9 +129,12 @@ def trajectory(robot: Robot, encoding: Encoding, config: ProblemConfig, x) -> Tr
     """Decode one vector x (n,) and sample its spline with torques."""
     waypoints, intervals = decode(encoding, x)
     s = spline.sample(waypoints, intervals, config.samples_per_segment)
-    kernel = _rnea if config.backend == "rnea" else _mjx_inverse
-    tau = jax.vmap(lambda a, b, c: kernel(robot, a, b, c))(s.q, s.qd, s.qdd)  # (S, 6)
-    return Trajectory(s.t, s.q, s.qd, s.qdd, tau, s.weights, waypoints, intervals)
+    if config.backend == "rnea":  # one chain pass gives torques and body poses
+        tau, rots, poss = jax.vmap(lambda a, b, c: _rnea_with_poses(robot, a, b, c))(s.q, s.qd, s.qdd)  # (S, 6), ...
+    else:
+        tau = jax.vmap(lambda a, b, c: _mjx_inverse(robot, a, b, c))(s.q, s.qd, s.qdd)  # (S, 6)
+        rots, poss = jax.vmap(lambda q: kinematics._body_poses(robot, q))(s.q)  # (S, 6, 3, 3), (S, 6, 3)
+    return Trajectory(s.t, s.q, s.qd, s.qdd, tau, s.weights, waypoints, intervals, rots, poss)
 
 
 def _excess(value, limit):
@@ -161,8 +167,7 @@ def score_trajectory(robot: Robot, scene: Scene, config: ProblemConfig, traj: Tr
     gear_mean = _safe_root(jnp.sum(w[:, None] * jnp.abs(traj.tau) ** 3, axis=0) / duration, 3)  # (4-8)
     gear_peak = jnp.max(jnp.abs(traj.tau), axis=0)  # (4-9)
 
-    rots, poss = jax.vmap(lambda q: kinematics._body_poses(robot, q))(traj.q)  # (S, 6, 3, 3), (S, 6, 3)
-    seg_a, seg_b = capsules_from_poses(robot, rots, poss)  # (S, C, 3) each
+    seg_a, seg_b = capsules_from_poses(robot, traj.body_rot, traj.body_pos)  # (S, C, 3) each
     distance = jax.vmap(
         lambda a, b: collision.pairwise_signed_distance(a, b, robot.capsule_radius, scene.centres, scene.radii, scene.mask)
     )(seg_a, seg_b)  # (S, C, M)
@@ -213,17 +218,32 @@ def score_with_trajectory(robot: Robot, scene: Scene, encoding: Encoding, config
     return traj, score_trajectory(robot, scene, config, traj)
 
 
+def default_block_size() -> int | None:
+    """Paths scored per block: 1024 on CPU (intermediates stay in cache: 1.2-1.4x faster
+    than one vmap over 8192 paths, same-process A/B), the whole population elsewhere."""
+    return 1024 if jax.default_backend() == "cpu" else None
+
+
 def make_evaluator(
-    robot: Robot, scene: Scene, encoding: Encoding, config: ProblemConfig = ProblemConfig(), *, breakdown: bool = False
+    robot: Robot, scene: Scene, encoding: Encoding, config: ProblemConfig = ProblemConfig(), *,
+    breakdown: bool = False, block_size: int | None = -1,
 ) -> Callable:
     """The population evaluator of the optimisers: x (P, n) -> (f (P, 2), cv (P,)).
 
     With breakdown=True it returns (f, cv, breakdown (P, 10)) instead.  Robot, scene and
-    encoding are closed over (constants to XLA); the function is jitted.
+    encoding are closed over (constants to XLA); the function is jitted.  The population
+    is scored `block_size` paths at a time (lax.map over vmapped blocks; -1: the
+    backend's default_block_size(), None: all at once); the results do not depend on it.
     """
+    if block_size == -1:
+        block_size = default_block_size()
 
     def evaluate(x):
-        out = jax.vmap(lambda xi: score(robot, scene, encoding, config, xi))(x)
+        one = lambda xi: score(robot, scene, encoding, config, xi)
+        if block_size is None or x.shape[0] <= block_size:
+            out = jax.vmap(one)(x)
+        else:
+            out = jax.lax.map(one, x, batch_size=block_size)
         return (out.objectives, out.violation, out.breakdown) if breakdown else (out.objectives, out.violation)
 
     return jax.jit(evaluate)
