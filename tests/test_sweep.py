@@ -52,6 +52,12 @@ spheres = [[%s]]
         (["--robot", "/nonexistent/ur5.xml"], "cannot load MJCF"),
         (["--generations"], "needs a value"),
         (["--reference_point", "1"], "reference_point must be"),
+        (["--options", '{"update": "bogus"}'], "update must be one of"),
+        (["--options.bogus", "1"], "unknown moead option 'options.bogus'"),
+        (["--options.neighbourhood", "1000"], "options.neighbourhood must be in"),
+        (["--seeds", "4294967296"], "seeds must be integers in"),
+        (["--scenes", "random:-1"], "non-negative integer seed"),
+        (["--preset"], "expected one argument"),
     ],
 )
 def test_bad_input_exits_2_with_one_line_and_writes_nothing(tmp_path, capsys, args, message):
@@ -95,6 +101,21 @@ def test_bad_scene_goals_and_files(tmp_path, capsys):
         code, err = run_main(args + ["--out", str(tmp_path / "out")], capsys)
         assert code == 2 and message in err and len(err.strip().splitlines()) == 1, (args, err)
     assert not (tmp_path / "out").exists()
+
+
+def test_fresh_refuses_a_folder_that_is_not_a_sweep(tmp_path, capsys):
+    out = tmp_path / "thesis_draft"
+    out.mkdir()
+    (out / "chapter1.tex").write_text("precious")
+    code, err = run_main(["--out", str(out), "--fresh"], capsys)
+    assert code == 2 and "not a sweep folder" in err
+    assert (out / "chapter1.tex").read_text() == "precious"
+
+
+def test_options_merge_key_by_key_and_coerce(tmp_path):
+    file = write(tmp_path / "c.toml", "[options]\ntheta = 3.0\n")
+    cfg = config_lib.build(None, file, ["--options.update", "batched", "--options.normalise", "false"])
+    assert cfg.options == {"theta": 3.0, "update": "batched", "normalise": False}
 
 
 def test_config_file_and_overrides_compose(tmp_path):
@@ -146,6 +167,17 @@ def test_rerun_of_a_finished_sweep_keeps_results_and_other_config_is_refused(tin
     assert before.keys() == after.keys() and all(np.array_equal(before[k], after[k]) for k in before)
     code, err = run_main(TINY + ["--methods", "direct", "--out", str(tiny_sweep)], capsys)
     assert code == 2 and "another configuration" in err
+
+
+def test_resume_refuses_changed_scene_contents(tiny_sweep, tmp_path, capsys):
+    out = tmp_path / "copy"
+    out.mkdir()
+    (out / "config.json").write_text((tiny_sweep / "config.json").read_text())
+    stamp = json.loads((tiny_sweep / "fingerprint.json").read_text())
+    stamp["scenes"]["thesis"]["obstacles"][0]["spheres"][0][3] += 0.01  # as if the TOML had been edited
+    (out / "fingerprint.json").write_text(json.dumps(stamp))
+    code, err = run_main(TINY + ["--methods", "direct,two_layer", "--out", str(out)], capsys)
+    assert code == 2 and "other scene contents" in err
 
 
 def test_crash_after_a_checkpoint_then_resume_equals_clean_run(tiny_sweep, tmp_path, monkeypatch):

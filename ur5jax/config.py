@@ -129,6 +129,12 @@ PRESETS = {"quick": quick, "thesis": thesis, "large": large}
 def _coerce(value, annotation, where: str):
     """Convert a TOML/CLI value to the field's type, or raise ConfigError."""
     origin = typing.get_origin(annotation)
+    members = typing.get_args(annotation)
+    if type(None) in members:  # Optional[X]: "none" / "null" or an X
+        if value is None or (isinstance(value, str) and value.lower() in ("none", "null")):
+            return None
+        (inner,) = [m for m in members if m is not type(None)]
+        return _coerce(value, inner, where)
     if annotation in (int, "int"):
         if isinstance(value, bool):
             raise ConfigError(f"{where} must be an integer, got {value!r}")
@@ -197,6 +203,8 @@ def merge(config, data: dict, where: str = ""):
         current = getattr(config, key)
         if dataclasses.is_dataclass(current):
             changes[key] = merge(current, value, name)
+        elif isinstance(current, dict):  # merged key by key: a file's table, then --options.KEY
+            changes[key] = {**current, **_coerce(value, hints[key], name)}
         else:
             changes[key] = _coerce(value, hints[key], name)
     try:
@@ -233,24 +241,55 @@ def load_file(path: str | Path) -> dict:
         raise ConfigError(f"configuration file {path} does not exist")
     text = path.read_text()
     try:
-        return json.loads(text) if path.suffix == ".json" else tomllib.loads(text)
-    except (json.JSONDecodeError, tomllib.TOMLDecodeError) as err:
+        data = json.loads(text) if path.suffix == ".json" else tomllib.loads(text)
+    except (json.JSONDecodeError, tomllib.TOMLDecodeError, UnicodeDecodeError) as err:
         raise ConfigError(f"{path}: malformed {'JSON' if path.suffix == '.json' else 'TOML'}: {err}") from None
+    if not isinstance(data, dict):
+        raise ConfigError(f"{path}: the configuration must be a table of keys, got {type(data).__name__}")
+    return data
 
 
 def build(preset: str | None = None, file: str | Path | None = None, overrides: list[str] = ()) -> SweepConfig:
     """Preset -> file -> overrides, validated.  A saved config.json names its preset."""
     data = load_file(file) if file is not None else {}
     name = preset or data.get("preset") or "quick"
-    if name not in PRESETS:
+    if not isinstance(name, str) or name not in PRESETS:
         raise ConfigError(f"unknown preset {name!r}; choose one of {', '.join(PRESETS)}")
     config = PRESETS[name]()
     if data:
         config = merge(config, data)
     config = merge(config, parse_overrides(list(overrides)))
     config = dataclasses.replace(config, preset=name)
+    config = dataclasses.replace(config, options=checked_options(config))
     validate(config)
     return config
+
+
+def checked_options(config: SweepConfig) -> dict:
+    """The optimiser options, each a field of the algorithm's options dataclass and
+    coerced to its type (command-line values arrive as strings)."""
+    from ur5jax import optim
+
+    if config.algorithm not in ALGORITHM_NAMES:
+        raise ConfigError(f"unknown algorithm {config.algorithm!r}; choose from {', '.join(ALGORITHM_NAMES)}")
+    if "reference_point" in config.options:
+        raise ConfigError("options.reference_point is set by the sweep; use the top-level reference_point")
+    cls = optim.ALGORITHMS[config.algorithm].options
+    hints = typing.get_type_hints(cls)
+    coerced = {}
+    for key, value in config.options.items():
+        if key not in hints:
+            known = ", ".join(sorted(h for h in hints if h != "reference_point"))
+            raise ConfigError(f"unknown {config.algorithm} option 'options.{key}'; known: {known}")
+        coerced[key] = _coerce(value, hints[key], f"options.{key}")
+    try:
+        optim.make_options(config.algorithm, **coerced)
+    except (TypeError, ValueError) as err:
+        raise ConfigError(f"options: {err}") from None
+    neighbourhood = coerced.get("neighbourhood")
+    if neighbourhood is not None and not 2 <= neighbourhood <= config.population:
+        raise ConfigError(f"options.neighbourhood must be in [2, population = {config.population}], got {neighbourhood}")
+    return coerced
 
 
 def validate(config: SweepConfig) -> None:
@@ -267,8 +306,8 @@ def validate(config: SweepConfig) -> None:
     if not config.seeds:
         raise ConfigError("seeds must list at least one seed")
     for s in config.seeds:
-        if isinstance(s, bool) or not isinstance(s, int) or s < 0:
-            raise ConfigError(f"seeds must be non-negative integers, got {s!r}")
+        if isinstance(s, bool) or not isinstance(s, int) or not 0 <= s < 2**32:
+            raise ConfigError(f"seeds must be integers in [0, 2^32), got {s!r}")
     if len(set(config.seeds)) != len(config.seeds):
         raise ConfigError("seeds lists a seed twice")
     if config.algorithm not in ALGORITHM_NAMES:

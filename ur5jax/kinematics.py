@@ -114,17 +114,17 @@ def _flange(robot: Robot, q: jax.Array) -> jax.Array:
 def body_poses(robot: Robot, q) -> tuple[jax.Array, jax.Array]:
     """World rotation (..., dof, 3, 3) and origin (..., dof, 3) of every moving body
     (MuJoCo's xmat / xpos), thesis (2-3)."""
-    return batched(_body_poses)(robot, q)
+    return _BATCHED['_body_poses'](robot, q)
 
 
 def link_frames(robot: Robot, q) -> jax.Array:
     """Every DH link frame T_i^0, i = 0..dof, (..., dof + 1, 4, 4), thesis (2-1)..(2-3)."""
-    return batched(_link_frames)(robot, q)
+    return _BATCHED['_link_frames'](robot, q)
 
 
 def forward_kinematics(robot: Robot, q) -> jax.Array:
     """Flange pose T_6^0 (..., 4, 4) in the base frame of joint states q (..., dof), thesis (2-2)."""
-    return batched(_flange)(robot, q)
+    return _BATCHED['_flange'](robot, q)
 
 
 def _jacobian(robot: Robot, q: jax.Array) -> jax.Array:
@@ -135,10 +135,14 @@ def _jacobian(robot: Robot, q: jax.Array) -> jax.Array:
     return jnp.concatenate([linear.T, axes.T], axis=0)  # (6, dof)
 
 
+# built once: each holds its own jit cache (a new wrapper per call would recompile)
+_BATCHED = {kernel.__name__: batched(kernel) for kernel in (_body_poses, _link_frames, _flange, _jacobian)}
+
+
 def jacobian(robot: Robot, q) -> jax.Array:
     """Geometric Jacobian (..., 6, dof) of the flange in the base frame, rows (v; w),
     thesis (2-25)..(2-27)."""
-    return batched(_jacobian)(robot, q)
+    return _BATCHED['_jacobian'](robot, q)
 
 
 def manipulability(robot: Robot, q) -> jax.Array:

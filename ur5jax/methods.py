@@ -82,9 +82,11 @@ def seed_vector(method: Method, initialisation: str, duration: float) -> jax.Arr
     if initialisation == "hrrt" and enc.name != "two_layer":
         if method.plan is None:
             raise ValueError("initialisation 'hrrt' needs an HRRT plan")
+        n_h = enc.n_waypoints + 1
         along = encodings.make_encoding(
             "two_layer", enc.n_waypoints, enc.q_start, enc.q_goal,
             fixed_waypoints=jnp.asarray(method.plan.waypoints, enc.q_start.dtype),
+            h_min=float(enc.lower[-n_h]), h_max=float(enc.upper[-n_h]),
         )
         waypoints, intervals = encodings.decode(along, encodings.initial_guess(along, duration))
         return jnp.clip(encodings.encode(enc, waypoints, intervals), enc.lower, enc.upper)

@@ -150,19 +150,21 @@ def write_all(out: Path, config, runs, prep) -> None:
         f"initialisation `{config.initialisation}`.  The full configuration is `config.json`; "
         "`python -m ur5jax.sweep --config config.json --out NEW` reproduces it.",
         "",
-        "| method | scene | seed | update | hypervolume | reference (s, J) | feasible in final population | front points | wall s | compile s | thesis MATLAB s (2000 x 50) |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        "| method | scene | seed | update | hypervolume | reference (s, J) | feasible in final population | front points | wall s | compile s | HRRT s | thesis MATLAB s (2000 x 50) |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in runs:
         ref = ", ".join(f"{v:.3g}" for v in r["reference_point"])
         lines.append(
             f"| {r['method']} | {r['scene']} | {r['seed']} | {r['update']} | {r['hypervolume']:.4g} | ({ref}) | "
             f"{r['n_feasible']}/{r['population']} | {len(r['front'])} | {r['wall_s']:.1f} | {r['compile_s']:.1f} | "
+            f"{r.get('planner_s', 0.0):.1f} | "
             f"{THESIS_SECONDS.get(r['method'], float('nan')):,.0f} |"
         )
     lines += [
         "",
-        "Wall and compile times are per (method, scene) group: its seeds run as one batch.",
+        "Wall and compile times are per (method, scene) group: its seeds run as one batch; wall time "
+        "includes compilation, and two_layer's HRRT planning (HRRT s) comes on top of it.",
         "",
     ]
     if prep.plans:

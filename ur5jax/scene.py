@@ -191,6 +191,8 @@ def _resolve_state(robot: Robot, spec, what: str, q_reference) -> np.ndarray:
         pose = np.eye(4)
         pose[:3, 3] = _vector(spec["position"], 3, f"{what}.position")
         pose[:3, :3] = _rpy_matrix(_vector(spec.get("rpy", [0.0, 0.0, 0.0]), 3, f"{what}.rpy"))
+        if robot.dh is None:
+            raise SceneError(f"{what}: a Cartesian pose needs analytic IK, and this robot's chain is not standard DH")
         q, found = choose_goal(robot, jnp.asarray(pose, robot.body_pos.dtype), jnp.asarray(q_reference, robot.body_pos.dtype))
         if not bool(found):
             raise SceneError(f"{what}: the Cartesian pose {spec['position']} is unreachable (no IK solution)")
@@ -336,6 +338,8 @@ def get_scene(robot: Robot, spec: str) -> Scene:
         try:
             seed = int(spec.split(":", 1)[1])
         except ValueError:
-            raise SceneError(f"random scene needs an integer seed, got {spec!r}") from None
+            seed = -1
+        if seed < 0:
+            raise SceneError(f"random scene needs a non-negative integer seed, got {spec!r}")
         return random_scene(robot, seed)
     return load_scene(robot, spec)

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import hashlib
 import json
 import shutil
 import sys
@@ -56,10 +57,18 @@ class Prepared:
     scenes: dict
     plans: dict
     out: Path
+    fingerprint: dict
+    plan_seconds: dict
+    replace: bool  # --fresh on an existing sweep: delete it once validation has passed
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # one line and exit 2, like every other bad input
+        raise SweepError(message)
 
 
 def _parse(argv):
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="python -m ur5jax.sweep",
         description="Energy- and time-optimal UR5 paths: a grid of methods x scenes x seeds.",
         epilog="Any configuration key can be overridden: --generations 200, --problem.collision false, "
@@ -88,31 +97,52 @@ def prepare(argv) -> Prepared:
     except (config_lib.ConfigError, SceneError, RobotError) as err:
         raise SweepError(str(err)) from None
     out = Path(args.out or f"runs/{cfg.preset}")
-    saved = out / "config.json"
-    if args.fresh and out.exists():
-        shutil.rmtree(out)
-    elif saved.exists():
-        previous = json.loads(saved.read_text())
+    fingerprint = _fingerprint(cfg, robot, scenes)
+    if out.exists() and not out.is_dir():
+        raise SweepError(f"--out {out} is a file, not a folder")
+    is_sweep = (out / "config.json").exists()
+    leftovers = [p for p in out.iterdir() if not p.name.startswith(".")] if out.is_dir() else []
+    if leftovers and not is_sweep:
+        raise SweepError(f"{out} exists and is not a sweep folder; choose another --out")
+    if is_sweep and not args.fresh:
+        previous = json.loads((out / "config.json").read_text())
         if previous != _jsonable(cfg.to_dict()):
             raise SweepError(
                 f"{out} holds a sweep with another configuration; use --out elsewhere, --fresh to replace it, "
-                f"or --config {saved} to resume it"
+                f"or --config {out / 'config.json'} to resume it"
             )
-    elif args.resume:
+        stamp = out / "fingerprint.json"
+        if stamp.exists() and json.loads(stamp.read_text()) != _jsonable(fingerprint):
+            raise SweepError(
+                f"{out} was run with other scene contents, robot file, precision or device count; "
+                "use --fresh to start it again"
+            )
+    elif args.resume and not is_sweep:
         raise SweepError(f"--resume: {out} holds no sweep to resume")
-    elif out.exists() and any(out.iterdir()):
-        raise SweepError(f"{out} exists and is not a sweep folder; choose another --out")
 
-    plans = {}
+    plans, plan_seconds = {}, {}
     need_plan = "two_layer" in cfg.methods or cfg.initialisation == "hrrt"
     if need_plan:
         for name, scene in scenes.items():
+            start = time.perf_counter()
             try:
                 plans[name] = hrrt_plan(robot, scene, n_trees=cfg.planner_trees, seed=cfg.seeds[0],
                                         config=cfg.planner, n_waypoints=cfg.n_waypoints)
             except HRRTError as err:
                 raise SweepError(str(err)) from None
-    return Prepared(cfg, robot, scenes, plans, out)
+            plan_seconds[name] = time.perf_counter() - start
+    return Prepared(cfg, robot, scenes, plans, out, fingerprint, plan_seconds, args.fresh and is_sweep)
+
+
+def _fingerprint(cfg, robot, scenes) -> dict:
+    """What config.json does not pin down: the scenes' and the MJCF's contents, the float
+    precision and the device count.  A resume with any of them changed is refused."""
+    return {
+        "scenes": {name: scene.to_dict() for name, scene in scenes.items()},
+        "robot_sha256": hashlib.sha256(Path(robot.path).read_bytes()).hexdigest(),
+        "x64": bool(jax.config.jax_enable_x64),
+        "devices": len(jax.devices()),
+    }
 
 
 def _jsonable(data):
@@ -188,10 +218,13 @@ def run_group(prep: Prepared, method_name: str, scene_name: str, progress) -> li
     history = {k: np.full((n_seeds, total), np.nan) for k in ("hypervolume", "feasible_fraction", "min_cv")}
     checkpoints = results.Checkpointer(group_dir / "checkpoints")
     done = 0
+    spent = np.zeros(2)  # (wall_s, compile_s) of earlier sessions of this group
     latest = checkpoints.latest()
     if latest is not None:
-        restored = checkpoints.restore(latest, {"state": state, "history": history})
-        state, history, done = restored["state"], {k: np.asarray(v) for k, v in restored["history"].items()}, latest
+        restored = checkpoints.restore(latest, {"state": state, "history": history, "spent": spent})
+        state, done = restored["state"], latest
+        history = {k: np.asarray(v) for k, v in restored["history"].items()}
+        spent = np.asarray(restored["spent"])
 
     compiled_chunks = {}
     bar = progress(total=total, initial=done, desc=f"{method_name} on {scene_name}", unit="gen", leave=False)
@@ -206,11 +239,12 @@ def run_group(prep: Prepared, method_name: str, scene_name: str, progress) -> li
         for key in history:
             history[key][:, done : done + k] = np.asarray(hist[key])
         done += k
-        checkpoints.save(done, {"state": state, "history": history})
+        elapsed = spent + [time.perf_counter() - start, compile_s]
+        checkpoints.save(done, {"state": state, "history": history, "spent": elapsed})
         bar.update(k)
     bar.close()
     checkpoints.close()
-    wall_s = time.perf_counter() - start
+    wall_s, compile_s = spent + [time.perf_counter() - start, compile_s]
 
     runs = []
     state = jax.device_get(state)
@@ -230,6 +264,7 @@ def run_group(prep: Prepared, method_name: str, scene_name: str, progress) -> li
             "evaluations": res.evaluations,
             "wall_s": wall_s,
             "compile_s": compile_s,
+            "planner_s": prep.plan_seconds.get(scene_name, 0.0) if method_name == "two_layer" else 0.0,
             "batched_seeds": n_seeds,
             "devices": n_devices,
             "hypervolume": float(hypervolume(front, ref)) if len(front) else 0.0,
@@ -270,8 +305,13 @@ def main(argv=None) -> int:
     from tqdm import tqdm  # the progress-bar library
 
     cfg = prep.config
+    if prep.replace:
+        shutil.rmtree(prep.out)
     prep.out.mkdir(parents=True, exist_ok=True)
+    for stale in prep.out.rglob(".*.tmp"):  # left by a kill during an atomic write
+        stale.unlink()
     results.write_json(prep.out / "config.json", cfg.to_dict())
+    results.write_json(prep.out / "fingerprint.json", prep.fingerprint)
     groups = [(m, s) for s in prep.scenes for m in cfg.methods]
     runs = []
     with tqdm(total=len(groups), desc="sweep", unit="group") as bar:
@@ -281,7 +321,8 @@ def main(argv=None) -> int:
             bar.update(1)
     summary = {"config": cfg.to_dict(), "runs": [{k: v for k, v in r.items() if k != "history"} for r in runs],
                "devices": [str(d) for d in jax.devices()],
-               "hrrt": {name: {"success_rate": p.success_rate, "best_length_rad": float(p.length[p.best_tree])}
+               "hrrt": {name: {"success_rate": p.success_rate, "best_length_rad": float(p.length[p.best_tree]),
+                               "wall_s": prep.plan_seconds[name]}
                         for name, p in prep.plans.items()}}
     results.write_fronts_csv(prep.out / "fronts.csv", runs)
     from ur5jax import report
