@@ -32,6 +32,7 @@ __all__ = [
     "capsule_sphere_distance",
     "pairwise_signed_distance",
     "penetration",
+    "floor_clearance",
     "floor_depth",
     "pad_spheres",
 ]
@@ -141,12 +142,12 @@ def penetration(seg_a, seg_b, r_link, centres, radii, sphere_mask=None, *, reduc
     return jnp.sum(depth) if reduction == "sum" else jnp.max(depth, initial=0.0)
 
 
-def floor_depth(seg_a, seg_b, r_link, exempt=None, *, floor_height=0.0):
-    """Depth below the floor of the lowest point of each capsule (SPEC 6).
+def floor_clearance(seg_a, seg_b, r_link, exempt=None, *, floor_height=0.0):
+    """Signed height above the floor of the lowest point of each capsule (SPEC 6).
 
-    The lowest point of a capsule is min(a_z, b_z) - r_link, so the depth is
-    max(0, floor_height - min(a_z, b_z) + r_link). Links that rest on the floor by design
-    (the base, usually the shoulder) are exempted and report 0.
+    The lowest point of a capsule is min(a_z, b_z) - r_link, so the clearance is
+    min(a_z, b_z) - r_link - floor_height: negative below the floor.  Links that rest on
+    the floor by design (the base, usually the shoulder) are exempted and report +inf.
 
     Args:
         seg_a, seg_b: (L, 3) capsule end points in m, base frame (z up).
@@ -155,13 +156,18 @@ def floor_depth(seg_a, seg_b, r_link, exempt=None, *, floor_height=0.0):
         floor_height: () floor z in m (SPEC: 0).
 
     Returns:
-        (L,) depth below the floor in m, >= 0.
+        (L,) clearance above the floor in m.
     """
-    lowest = jnp.minimum(seg_a[:, 2], seg_b[:, 2]) - r_link  # (L,)
-    depth = jnp.maximum(0.0, floor_height - lowest)  # (L,)
+    clearance = jnp.minimum(seg_a[:, 2], seg_b[:, 2]) - r_link - floor_height  # (L,)
     if exempt is not None:
-        depth = jnp.where(exempt, 0.0, depth)
-    return depth
+        clearance = jnp.where(exempt, jnp.inf, clearance)
+    return clearance
+
+
+def floor_depth(seg_a, seg_b, r_link, exempt=None, *, floor_height=0.0):
+    """Depth below the floor of the lowest point of each capsule: max(0, -floor_clearance),
+    0 for exempt links.  (L,) m, >= 0; arguments as `floor_clearance`."""
+    return jnp.maximum(0.0, -floor_clearance(seg_a, seg_b, r_link, exempt, floor_height=floor_height))
 
 
 def pad_spheres(centres, radii, size: int):

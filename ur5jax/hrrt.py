@@ -241,7 +241,7 @@ def state_free_distance(robot: Robot, scene: Scene, q) -> jax.Array:
 
     sphere clearance: min over capsules and unmasked spheres of the signed distance
     (collision.pairwise_signed_distance, SPEC 6); floor clearance: min over non-exempt
-    capsules of min(a_z, b_z) - r - floor_height, the signed form of collision.floor_depth.
+    capsules of collision.floor_clearance.
     The state is free iff the result is >= 0; +inf for a scene without spheres or floor
     contact (only exempt links).
     """
@@ -250,8 +250,9 @@ def state_free_distance(robot: Robot, scene: Scene, q) -> jax.Array:
     spheres = collision.pairwise_signed_distance(
         seg_a, seg_b, robot.capsule_radius, scene.centres, scene.radii, scene.mask
     )  # (C, M)
-    height = jnp.minimum(seg_a[:, 2], seg_b[:, 2]) - robot.capsule_radius - scene.floor_height  # (C,)
-    height = jnp.where(robot.capsule_floor_exempt, jnp.inf, height)
+    height = collision.floor_clearance(
+        seg_a, seg_b, robot.capsule_radius, robot.capsule_floor_exempt, floor_height=scene.floor_height
+    )  # (C,)
     return jnp.minimum(jnp.min(spheres, initial=jnp.inf), jnp.min(height, initial=jnp.inf))
 
 
