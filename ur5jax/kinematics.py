@@ -40,11 +40,6 @@ def batched(kernel: Callable, core_ndim: int = 1) -> Callable:
     return wrapper
 
 
-def axis_rotation(axis: jax.Array, angle: jax.Array) -> jax.Array:
-    """Rotation matrix of `angle` (rad) about the unit `axis` (3,), Rodrigues' formula."""
-    return joint_rotation(jnp.eye(3, dtype=jnp.result_type(axis, angle)), axis, angle)
-
-
 def joint_rotation(offset_rot: jax.Array, axis: jax.Array, angle: jax.Array) -> jax.Array:
     """offset_rot @ Rot(axis, angle): a body's rotation in its parent when its joint turns.
 
