@@ -18,6 +18,7 @@ import jax
 import jax.numpy as jnp
 import mujoco
 
+from ur5jax import compiler
 from ur5jax.kinematics import joint_rotation, matmul3, matvec3
 from ur5jax.robot import Robot
 
@@ -128,7 +129,7 @@ def inverse_dynamics(robot: Robot, q, qd, qdd, backend: str = "rnea") -> jax.Arr
     return _inverse_dynamics_flat(robot, *flat, backend=backend).reshape(lead + (robot.dof,))
 
 
-@functools.partial(jax.jit, static_argnames="backend")
+@compiler.jit(static_argnames="backend")
 def _inverse_dynamics_flat(robot, q, qd, qdd, backend):
     kernel = _rnea if backend == "rnea" else _mjx_inverse
     return jax.vmap(lambda a, b, c: kernel(robot, a, b, c))(q, qd, qdd)

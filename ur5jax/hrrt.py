@@ -63,7 +63,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ur5jax import collision
+from ur5jax import collision, compiler
 from ur5jax.kinematics import _body_poses
 from ur5jax.robot import Robot
 from ur5jax.scene import Scene, capsules_from_poses
@@ -516,7 +516,7 @@ def _finish_one(robot: Robot, scene: Scene, tree: Tree, key, config: HRRTConfig,
     return raw, shortened, resample(shortened.points, n_waypoints)
 
 
-@functools.partial(jax.jit, static_argnames=("config", "n_waypoints"))
+@compiler.jit(static_argnames=("config", "n_waypoints"))
 def plan_batch(robot: Robot, scene: Scene, keys, config: HRRTConfig, n_waypoints: int) -> Plans:
     """Grow, read back, shortcut and resample one tree per key (T,), all in one jitted call.
 

@@ -18,6 +18,7 @@ from typing import Callable
 import jax
 import jax.numpy as jnp
 
+from ur5jax import compiler
 from ur5jax.robot import Robot
 
 TWO_PI = 2.0 * math.pi
@@ -28,7 +29,7 @@ GOAL_WEIGHTS = (3.0, 3.0, 2.0, 1.0, 1.0, 1.0)
 def batched(kernel: Callable, core_ndim: int = 1) -> Callable:
     """Lift `kernel(robot, x)`, written for one x of `core_ndim` dims, to any leading shape."""
 
-    flat_map = jax.jit(lambda robot, flat: jax.vmap(lambda xi: kernel(robot, xi))(flat))
+    flat_map = compiler.jit(lambda robot, flat: jax.vmap(lambda xi: kernel(robot, xi))(flat))
 
     def wrapper(robot: Robot, x):
         x = jnp.asarray(x)
@@ -272,7 +273,7 @@ def inverse_kinematics(robot: Robot, pose, *, reference=None, q6_default=0.0, to
     return sols.reshape(lead + (8, robot.dof)), valid.reshape(lead + (8,))
 
 
-@jax.jit
+@compiler.jit
 def _inverse_kinematics_flat(robot, pose, reference, q6_default, tolerance):
     return jax.vmap(lambda p, r: _inverse_kinematics(robot, p, r, q6_default, tolerance))(pose, reference)
 

@@ -38,7 +38,7 @@ from typing import Callable, NamedTuple
 import jax
 import jax.numpy as jnp
 
-from ur5jax import collision, kinematics, spline
+from ur5jax import collision, compiler, kinematics, spline
 from ur5jax.dynamics import BACKENDS, _mjx_inverse, _rnea_with_poses
 from ur5jax.encodings import Encoding, decode
 from ur5jax.robot import Robot
@@ -205,13 +205,13 @@ def score_trajectory(robot: Robot, scene: Scene, config: ProblemConfig, traj: Tr
     return PathScore(jnp.stack([duration, energy]), jnp.sum(breakdown * enabled), breakdown)
 
 
-@functools.partial(jax.jit, static_argnames="config")
+@compiler.jit(static_argnames="config")
 def score(robot: Robot, scene: Scene, encoding: Encoding, config: ProblemConfig, x) -> PathScore:
     """Score one decision vector x (n,): objectives (2,), violation (), breakdown (10,)."""
     return score_trajectory(robot, scene, config, trajectory(robot, encoding, config, x))
 
 
-@functools.partial(jax.jit, static_argnames="config")
+@compiler.jit(static_argnames="config")
 def score_with_trajectory(robot: Robot, scene: Scene, encoding: Encoding, config: ProblemConfig, x):
     """(Trajectory, PathScore) of one vector x (n,): what the sweep saves of a chosen path."""
     traj = trajectory(robot, encoding, config, x)
@@ -246,4 +246,4 @@ def make_evaluator(
             out = jax.lax.map(one, x, batch_size=block_size)
         return (out.objectives, out.violation, out.breakdown) if breakdown else (out.objectives, out.violation)
 
-    return jax.jit(evaluate)
+    return compiler.jit(evaluate)

@@ -30,7 +30,7 @@ import numpy as np
 
 from ur5jax import config as config_lib
 from ur5jax import methods as methods_lib
-from ur5jax import encodings, optim, problem, results
+from ur5jax import compiler, encodings, optim, problem, results
 from ur5jax.hrrt import HRRTError, plan as hrrt_plan
 from ur5jax.metrics import hypervolume
 from ur5jax.robot import RobotError, load_robot
@@ -206,7 +206,7 @@ def run_group(prep: Prepared, method_name: str, scene_name: str, progress) -> li
     )(init_keys)
     (x0, run_keys), n_devices = _shard((x0, run_keys), len(cfg.seeds))
 
-    init_fn = jax.jit(jax.vmap(lambda k, x: optim.init(
+    init_fn = compiler.jit(jax.vmap(lambda k, x: optim.init(
         k, method.evaluate, lower, upper, algorithm=cfg.algorithm, population=cfg.population,
         options=options, initial_x=x)))
     t0 = time.perf_counter()
@@ -231,7 +231,7 @@ def run_group(prep: Prepared, method_name: str, scene_name: str, progress) -> li
     while done < total:
         k = min(cfg.chunk, total - done)
         if k not in compiled_chunks:
-            chunk_fn = jax.jit(jax.vmap(lambda s, k=k: optim.run(s, method.evaluate, lower, upper, generations=k, options=options)))
+            chunk_fn = compiler.jit(jax.vmap(lambda s, k=k: optim.run(s, method.evaluate, lower, upper, generations=k, options=options)))
             t0 = time.perf_counter()
             compiled_chunks[k] = chunk_fn.lower(state).compile()
             compile_s += time.perf_counter() - t0

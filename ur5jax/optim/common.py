@@ -19,6 +19,7 @@ import jax
 import jax.numpy as jnp
 from jax import Array
 
+from ur5jax import compiler
 from ur5jax.metrics import hypervolume
 from ur5jax.optim.archive import Archive
 
@@ -76,7 +77,7 @@ def first_population(key: Array, lower: Array, upper: Array, population: int, in
     return jnp.clip(initial_x, lower, upper)
 
 
-@functools.partial(jax.jit, static_argnames=("evaluate", "population"))
+@compiler.jit(static_argnames=("evaluate", "population"))
 def initial_population(key: Array, evaluate: Evaluate, lower, upper, population: int,
                        initial_x=None) -> tuple[Array, Array, Array, Array]:
     """The first population, evaluated once, and the key the state keeps.
@@ -150,7 +151,7 @@ def make_run(step: Callable[..., Any]) -> Callable[..., tuple[Any, dict[str, Arr
     `history_record` to a (generations,) array.
     """
 
-    @functools.partial(jax.jit, static_argnames=("evaluate", "generations"))
+    @compiler.jit(static_argnames=("evaluate", "generations"))
     def run(state, evaluate: Evaluate, lower, upper, generations: int, options):
         lower, upper = as_bounds(lower, upper)
 

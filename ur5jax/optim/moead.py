@@ -43,6 +43,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax import Array
 
+from ur5jax import compiler
 from ur5jax.optim.archive import Archive, archive_init, archive_update
 from ur5jax.optim.cdp import cdp_best_index, cdp_better
 from ur5jax.optim.common import (
@@ -245,7 +246,7 @@ def init(key: Array, evaluate: Evaluate, lower, upper, population: int,
     return _initial_state(x, f, cv, key_state, options)
 
 
-@jax.jit
+@compiler.jit
 def _initial_state(x: Array, f: Array, cv: Array, key_state: Array,
                    options: MOEADOptions) -> MOEADState:
     """The rest of `init`: everything that does not need `evaluate`."""

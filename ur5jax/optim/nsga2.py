@@ -22,6 +22,7 @@ import jax
 import jax.numpy as jnp
 from jax import Array
 
+from ur5jax import compiler
 from ur5jax.optim.archive import Archive, archive_init, archive_update
 from ur5jax.optim.cdp import constrained_domination_matrix
 from ur5jax.optim.common import (
@@ -98,7 +99,7 @@ def init(key: Array, evaluate: Evaluate, lower, upper, population: int,
     return _initial_state(x, f, cv, key_state, options)
 
 
-@jax.jit
+@compiler.jit
 def _initial_state(x: Array, f: Array, cv: Array, key_state: Array,
                    options: NSGA2Options) -> NSGA2State:
     """The rest of `init`: everything that does not need `evaluate`."""

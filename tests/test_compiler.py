@@ -1,0 +1,60 @@
+"""ur5jax.compiler: the probe of XLA options and the jit that applies them at the top level."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from ur5jax import compiler, encodings, problem
+from ur5jax.scene import load_scene
+
+
+def test_accepted_drops_unknown_options_and_keeps_known_ones():
+    kept = compiler.accepted({"xla_cpu_no_such_option_ur5jax": True, "xla_cpu_enable_fast_math": False})
+    assert kept == {"xla_cpu_enable_fast_math": False}
+
+
+def test_options_on_cpu_are_the_accepted_cpu_options():
+    opts = compiler.options()
+    if jax.default_backend() != "cpu":
+        assert opts == {}
+        return
+    assert opts and set(opts) <= set(compiler.CPU_OPTIONS)
+    assert all(compiler.CPU_OPTIONS[name] == value for name, value in opts.items())
+
+
+def _kernel(x, power):
+    return jnp.sum(jnp.sin(x) ** power, axis=-1)
+
+
+def test_jit_matches_jax_jit_at_top_level_nested_and_under_vmap():
+    fast = compiler.jit(_kernel, static_argnames="power")
+    x = jnp.linspace(0.0, 3.0, 24).reshape(4, 6)
+    expected = np.asarray(jax.jit(_kernel, static_argnames="power")(x, power=3))
+    np.testing.assert_allclose(fast(x, power=3), expected, rtol=1e-12)
+    # inside another jit the call is staged into the outer program (no options of its own)
+    np.testing.assert_allclose(jax.jit(lambda y: fast(y, power=3))(x), expected, rtol=1e-12)
+    np.testing.assert_allclose(jax.vmap(lambda row: fast(row, power=3))(x), expected, rtol=1e-12)
+    assert fast.fun is _kernel and fast.__name__ == "_kernel"
+
+
+def test_jit_does_not_recompile_on_a_second_call():
+    fast = compiler.jit(lambda x, power: _kernel(x, power), static_argnames="power")
+    x = jnp.ones((3, 6))
+    fast(x, power=2)
+    assert fast._cache_size() == 1
+    fast(x + 1.0, power=2)
+    assert fast._cache_size() == 1
+    fast(x, power=3)  # a new static value compiles once more
+    assert fast._cache_size() == 2
+
+
+@pytest.mark.skipif(jax.default_backend() != "cpu", reason="the YNNPACK fusions are XLA:CPU's")
+def test_evaluator_compiles_without_ynnpack_fusions(robot64):
+    if "xla_cpu_experimental_ynn_fusion_type" not in compiler.options():
+        pytest.skip("this XLA has no YNNPACK fusion option")
+    scene = load_scene(robot64, "thesis")
+    enc = encodings.make_encoding("direct", 4, scene.q_start, scene.q_goal)
+    evaluate = problem.make_evaluator(robot64, scene, enc, problem.ProblemConfig(samples_per_segment=2))
+    x = jnp.tile(encodings.initial_guess(enc, 6.0), (3, 1))
+    assert "__ynn_fusion" not in evaluate.lower(x).compile().as_text()

@@ -1,0 +1,112 @@
+"""XLA compiler options for ur5jax's jitted functions, and the `jit` that applies them.
+
+On XLA:CPU (jax 0.10.2, this project's 2-core CPU), three defaults of the compiler make
+ur5jax's programs several times slower.  They route every reduction and many elementwise
+clusters through YNNPACK / XNNPACK custom fusions, which cannot fuse with their
+neighbours.  On top of that, the new MLIR fusion emitters generate slower loops than the
+classic emitter for the small-vector arithmetic of the kinematics, the dynamics and the
+collision check.  So every intermediate of shape (paths, samples, capsules, spheres, 3)
+is written to memory and read back.  Turning the three off (`CPU_OPTIONS`) was measured
+in one process each, same inputs:
+
+    path evaluator, P = 8192, N = 27, K = 8, float32     1.9e3 -> 5.5e3 paths/s
+    MJX inverse dynamics, 1e5 states                      2.3e4 -> 3.2e5 states/s
+    quick sweep (python -m ur5jax.sweep)                  45 s -> 32 s
+
+`python -m benchmarks.evaluator` and `python -m benchmarks.dynamics` rerun these
+comparisons.  The options change only how XLA fuses and emits loops, not the
+arithmetic; results agree to rounding.
+
+The options are applied only to the outermost jit of a computation.  A jitted function
+called inside another jit is inlined into it and compiled with the outer one's options.
+So every entry point of ur5jax (the evaluator, the optimisers' loops, the HRRT, the
+batched kinematics and dynamics, the sweep's chunks) is built with `jit` below.
+Elsewhere (a GPU, or an XLA that no longer knows an option) the options that do not
+apply are dropped.
+"""
+
+from __future__ import annotations
+
+import functools
+from typing import Any, Callable
+
+import jax
+
+# DebugOptions fields of XLA:CPU (xla/xla.proto).  An empty fusion type list turns the
+# YNNPACK / XNNPACK fusions off.
+CPU_OPTIONS: dict[str, Any] = {
+    "xla_cpu_experimental_ynn_fusion_type": "",
+    "xla_cpu_experimental_xnn_fusion_type": "",
+    "xla_cpu_use_fusion_emitters": False,
+}
+
+
+def accepted(candidates: dict[str, Any]) -> dict[str, Any]:
+    """The entries of `candidates` that this XLA accepts as compile options.
+
+    Each option is tried on a trivial program: XLA rejects an unknown name
+    ("No such compile option"), so an option that a later XLA drops is left out
+    instead of failing every compile.
+    """
+    kept = {}
+    for name, value in candidates.items():
+        try:
+            jax.jit(lambda: 0, compiler_options={name: value}).lower().compile()
+        except Exception:  # XLA's INVALID_ARGUMENT for an unknown or mistyped option
+            continue
+        kept[name] = value
+    return kept
+
+
+@functools.cache
+def _options_for(backend: str) -> tuple[tuple[str, Any], ...]:
+    return tuple(accepted(CPU_OPTIONS).items()) if backend == "cpu" else ()
+
+
+def options() -> dict[str, Any]:
+    """Compile options for the default backend: CPU_OPTIONS (those XLA knows) on CPU, none
+    elsewhere.  Probed once per process."""
+    return dict(_options_for(jax.default_backend()))
+
+
+class _Jit:
+    """jax.jit(fun, **kwargs) that adds options() when it is the outermost jit.
+
+    jax refuses compile options on a jit staged into another one (its options are the
+    outer one's), so a call with a tracer among its arguments goes to a plain jit.  The
+    optioned jit is built at the first top-level call: the backend is unknown before,
+    and asking for it at import time would start it before a user can set XLA_FLAGS or
+    call jax.distributed.initialize.  `lower`, `trace` and the other attributes of
+    jax.jit's function are forwarded to the optioned one.  `fun` is the undecorated
+    function (the benchmarks jit it with XLA's defaults for a baseline).
+    """
+
+    def __init__(self, fun: Callable, kwargs: dict):
+        self.fun = fun
+        self._plain = jax.jit(fun, **kwargs)
+        self._kwargs = kwargs
+        self._top = None
+        functools.update_wrapper(self, fun)
+
+    def _get(self):
+        if self._top is None:
+            self._top = jax.jit(self.fun, compiler_options=options(), **self._kwargs)
+        return self._top
+
+    def __call__(self, *args, **kwargs):
+        leaves = jax.tree_util.tree_leaves((args, kwargs))
+        if any(isinstance(leaf, jax.core.Tracer) for leaf in leaves):
+            return self._plain(*args, **kwargs)
+        return self._get()(*args, **kwargs)
+
+    def __getattr__(self, name):
+        if name.startswith("__"):
+            raise AttributeError(name)
+        return getattr(self._get(), name)
+
+
+def jit(fun: Callable | None = None, **kwargs) -> Callable:
+    """`jax.jit` with ur5jax's compile options; use as `@jit` or `@jit(static_argnames=...)`."""
+    if fun is None:
+        return lambda f: _Jit(f, kwargs)
+    return _Jit(fun, kwargs)
