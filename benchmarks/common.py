@@ -7,10 +7,11 @@ import time
 import jax
 
 
-def time_compiled(fn, *args, repeats: int = 3):
-    """(compile_s, best run_s) of jax.jit(fn)(*args); compile timed through lower().compile()."""
+def time_compiled(fn, *args, repeats: int = 3, compiler_options=None):
+    """(compile_s, best run_s) of jax.jit(fn, compiler_options=...)(*args); compile timed
+    through lower().compile()."""
     start = time.perf_counter()
-    compiled = jax.jit(fn).lower(*args).compile()
+    compiled = jax.jit(fn, compiler_options=compiler_options).lower(*args).compile()
     compile_s = time.perf_counter() - start
     jax.block_until_ready(compiled(*args))  # warm-up
     best = float("inf")

@@ -3,8 +3,10 @@
     python -m benchmarks.dynamics [--batch 100000] [--dtype float32]
 
 All three run on the same random states in one process; compile time is reported apart.
-The ratio column is calls/s relative to mjx (SPEC.md section 4; issue target: rnea >= 20x
-mjx at batch 1e5 on a 2-core CPU).
+The JAX backends are compiled twice: with XLA's default options and with ur5jax's
+(ur5jax/compiler.py, what the library uses).  The ratio column is calls/s relative to mjx
+compiled with the same options (SPEC.md section 4; issue target: rnea >= 20x mjx at batch
+1e5 on a 2-core CPU).
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ import numpy as np
 
 import ur5jax
 from benchmarks.common import device_name, print_table, time_compiled
+from ur5jax import compiler
 
 
 def main() -> None:
@@ -36,12 +39,14 @@ def main() -> None:
     states = [jnp.asarray(rng.uniform(-3, 3, (args.batch, 6)), dtype) for _ in range(3)]
 
     rows = []
-    results = {}
-    for backend in ("mjx", "rnea"):
-        fn = lambda q, qd, qdd, b=backend: ur5jax.inverse_dynamics(robot, q, qd, qdd, backend=b)
-        compile_s, run_s = time_compiled(fn, *states)
-        results[backend] = args.batch / run_s
-        rows.append([f"{backend} (jit+vmap)", args.batch, compile_s, run_s, results[backend]])
+    for label, options in (("XLA defaults", {}), ("ur5jax options", compiler.options())):
+        mjx_rate = None
+        for backend in ("mjx", "rnea"):
+            fn = lambda q, qd, qdd, b=backend: ur5jax.inverse_dynamics(robot, q, qd, qdd, backend=b)
+            compile_s, run_s = time_compiled(fn, *states, compiler_options=options)
+            rate = args.batch / run_s
+            mjx_rate = mjx_rate or rate
+            rows.append([f"{backend} (jit+vmap, {label})", args.batch, compile_s, run_s, rate, rate / mjx_rate])
 
     model, data = robot.mj_model, mujoco.MjData(robot.mj_model)
     host = [np.asarray(s[: args.c_loop], np.float64) for s in states]
@@ -50,14 +55,11 @@ def main() -> None:
         data.qpos[:], data.qvel[:], data.qacc[:] = host[0][k], host[1][k], host[2][k]
         mujoco.mj_inverse(model, data)
     run_s = time.perf_counter() - start
-    results["c"] = args.c_loop / run_s
-    rows.append(["MuJoCo C mj_inverse (Python loop, float64)", args.c_loop, 0.0, run_s, results["c"]])
-
-    table = [r + [r[-1] / results["mjx"]] for r in rows]
+    rows.append(["MuJoCo C mj_inverse (Python loop, float64)", args.c_loop, 0.0, run_s, args.c_loop / run_s, "-"])
     print_table(
         f"inverse dynamics, {args.dtype}, device {device_name()}",
-        ["backend", "states", "compile_s", "run_s", "calls/s", "x mjx"],
-        table,
+        ["backend", "states", "compile_s", "run_s", "calls/s", "x mjx (same options)"],
+        rows,
     )
 
 

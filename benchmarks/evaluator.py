@@ -3,7 +3,10 @@ reference (benchmarks/reference_evaluator.py), thesis scene, N = 27, K = 8.
 
     python -m benchmarks.evaluator [--populations 50,1000,10000] [--reference-paths 20]
 
-Issue target on a 2-core CPU: >= 2000 paths/s at P = 1e4 and >= 4x the reference.
+Issue target on a 2-core CPU: >= 2000 paths/s at P = 1e4 and >= 4x the reference.  The
+evaluator is compiled with ur5jax's XLA options (ur5jax/compiler.py); the largest
+population is also run compiled with XLA's defaults, and (on CPU) as one vmap instead of
+blocks, to show what each choice is worth.
 """
 
 from __future__ import annotations
@@ -11,6 +14,7 @@ from __future__ import annotations
 import argparse
 import time
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -46,9 +50,11 @@ def main() -> None:
     whole = problem.make_evaluator(robot, scene, enc, cfg, block_size=None)
     block = problem.default_block_size()
     sizes = [int(v) for v in args.populations.split(",")]
+    largest = max(sizes)
     runs = [(f"ur5jax, blocks of {block}" if block else "ur5jax, one vmap", blocked, p) for p in sizes]
     if block is not None:  # the same evaluator as one vmap over the largest population
-        runs.append(("ur5jax, one vmap", whole, max(sizes)))
+        runs.append(("ur5jax, one vmap", whole, largest))
+    runs.append((f"{runs[0][0]}, XLA default options", jax.jit(blocked.fun), largest))
     for label, evaluate, p in runs:
         x = jnp.asarray(population(p))
         start = time.perf_counter()
