@@ -4,8 +4,10 @@ The thesis derives the torques by Lagrange (2-21)..(2-30); any correct method gi
 same numbers.  Two backends, both built from the same MjModel (SPEC.md section 4):
 
 - `rnea`: recursive Newton-Euler (Luh, Walker and Paul 1980; Featherstone, "Rigid Body
-  Dynamics Algorithms", 2008, ch. 5) over the serial chain of robot.py, unrolled over the
-  joints, pure JAX.  The default: ~50x faster than MJX on XLA:CPU.
+  Dynamics Algorithms", 2008, ch. 5) over the serial chain of robot.py, two lax.scans over the
+  joints, pure JAX.  The default: on the 2-core CPU, batch 1e5, float32, 4.5x the calls/s
+  of MJX with ur5jax's compile options (ur5jax/compiler.py), 47x with XLA's defaults,
+  which compile MJX badly (python -m benchmarks.dynamics).
 - `mjx`: `mujoco.mjx.inverse` (general MJCF).  It returns M qacc + bias - passive -
   constraint; the model has no contacts, limits or passive forces, so this is the
   rigid-body torque (plus armature qdd + damping qd, which rnea adds the same way).
@@ -48,8 +50,9 @@ def _rnea_with_poses(robot: Robot, q, qd, qdd):
       n_i = N_i + c_i x F_i + R_{i+1} n_{i+1} + p_{i+1} x (R_{i+1} f_{i+1})
       tau_i = s_i . n_i + armature_i qdd_i + damping_i qd_i
     with R_i, p_i the pose of body i in body i-1, s_i its joint axis, c_i its COM and I_i
-    its inertia about the COM.  Both passes are lax.scans over the joints: on XLA:CPU the
-    unrolled form compiled 5x slower and ran 9x slower (same process, 3e5 states).
+    its inertia about the COM.  Both passes are lax.scans over the joints: on XLA:CPU with
+    its default options the unrolled form compiled 5x slower and ran 9x slower (same
+    process, 3e5 states).
     """
     dtype = jnp.result_type(q, robot.mass)
     zero = jnp.zeros(3, dtype)

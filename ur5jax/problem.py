@@ -219,8 +219,12 @@ def score_with_trajectory(robot: Robot, scene: Scene, encoding: Encoding, config
 
 
 def default_block_size() -> int | None:
-    """Paths scored per block: 1024 on CPU (intermediates stay in cache: 1.2-1.4x faster
-    than one vmap over 8192 paths, same-process A/B), the whole population elsewhere."""
+    """Paths scored per block: 1024 on CPU, the whole population elsewhere.
+
+    On the 2-core CPU at P = 8192 (same process, ur5jax's compile options): blocks of 1024
+    scored 5.1e3-5.4e3 paths/s, one vmap 3.4e3-3.8e3 (its intermediates leave the cache
+    and every call page-faults fresh buffers); blocks of 256 to 1024 were within noise.
+    """
     return 1024 if jax.default_backend() == "cpu" else None
 
 
