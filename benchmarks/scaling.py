@@ -1,0 +1,105 @@
+"""Sweep scaling over devices: one sweep per device count, each in a fresh process.
+
+    python -m benchmarks.scaling [--devices 1,2,4,8] [--preset large] [--generations 200]
+                                 [--out runs/scaling] [-- extra sweep overrides]
+
+Each count n runs `python -m ur5jax.sweep --preset PRESET --generations G` in a
+subprocess that sees n devices: on GPU the first n of CUDA_VISIBLE_DEVICES, on CPU n
+host devices (XLA_FLAGS=--xla_force_host_platform_device_count=n, which only tests the
+sharding: host devices share the same cores).  The sweep shards each group's seeds over
+its devices (ur5jax/sweep.py, jax.sharding), so every count must divide the preset's
+seed count (8 for `large`).
+
+Printed per count: the sweep's wall time, its compile time, the path evaluations per
+second on the wall time and on the time spent outside compilation, and the efficiency
+(rate / n) / rate(1 device).  Issue target: >= 85% at 4 GPUs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from benchmarks.common import print_table
+
+
+def _probe() -> tuple[str, int]:
+    """(platform, device count) of a fresh process: the parent never starts a backend, so
+    it holds no GPU memory the sweeps need."""
+    code = "import jax; print(jax.default_backend(), jax.device_count())"
+    out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True).stdout.split()
+    return out[0], int(out[1])
+
+
+def _environment(platform: str, n: int) -> dict:
+    env = dict(os.environ)
+    if platform == "gpu":
+        visible = env.get("CUDA_VISIBLE_DEVICES")
+        ids = visible.split(",") if visible else [str(i) for i in range(n)]
+        env["CUDA_VISIBLE_DEVICES"] = ",".join(ids[:n])
+    else:
+        flags = env.get("XLA_FLAGS", "")
+        env["XLA_FLAGS"] = f"{flags} --xla_force_host_platform_device_count={n}".strip()
+    return env
+
+
+def run_one(n: int, platform: str, args, extra: list[str]) -> dict:
+    """One sweep on n devices; its wall time and the totals of its summary.json."""
+    out = Path(args.out) / f"devices_{n}"
+    command = [sys.executable, "-m", "ur5jax.sweep", "--preset", args.preset, "--out", str(out), "--fresh",
+               "--generations", str(args.generations), *extra]
+    start = time.perf_counter()
+    subprocess.run(command, check=True, env=_environment(platform, n), stdout=subprocess.DEVNULL)
+    wall = time.perf_counter() - start
+    summary = json.loads((out / "summary.json").read_text())
+    runs = summary["runs"]
+    groups = {(r["method"], r["scene"]): r for r in runs}  # compile and planner time are per group
+    return {
+        "devices": n,
+        "used": max(r["devices"] for r in runs),
+        "wall_s": wall,
+        "compile_s": sum(r["compile_s"] for r in groups.values()),
+        "planner_s": sum(h["wall_s"] for h in summary["hrrt"].values()),
+        "evaluations": sum(r["evaluations"] for r in runs),
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--devices", default="", help="comma-separated counts (default 1, 2, 4, ... up to all)")
+    parser.add_argument("--preset", default="large")
+    parser.add_argument("--generations", type=int, default=200)
+    parser.add_argument("--out", default="runs/scaling")
+    args, extra = parser.parse_known_args()
+    extra = [e for e in extra if e != "--"]
+
+    platform, available = _probe()
+    counts = [int(v) for v in args.devices.split(",")] if args.devices else \
+        [2**k for k in range(available.bit_length()) if 2**k <= available]
+    if platform == "gpu" and max(counts) > available:
+        parser.error(f"asked for {max(counts)} devices, {available} GPUs are visible")
+
+    measured = [run_one(n, platform, args, extra) for n in counts]
+    base = next((m for m in measured if m["devices"] == 1), measured[0])
+    base_rate = base["evaluations"] / base["wall_s"] / base["used"]
+    rows = []
+    for m in measured:
+        rate = m["evaluations"] / m["wall_s"]
+        busy = m["evaluations"] / max(m["wall_s"] - m["compile_s"], 1e-9)
+        rows.append([m["devices"], m["used"], m["wall_s"], m["compile_s"], m["planner_s"], m["evaluations"],
+                     rate, busy, rate / m["used"] / base_rate])
+    print_table(
+        f"sweep scaling, preset {args.preset}, {args.generations} generations, {platform}",
+        ["devices", "sharded over", "wall_s", "compile_s", "hrrt_s", "evaluations", "paths/s",
+         "paths/s outside compile", "efficiency vs 1"],
+        rows,
+    )
+
+
+if __name__ == "__main__":
+    main()
