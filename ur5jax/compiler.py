@@ -6,15 +6,16 @@ clusters through YNNPACK / XNNPACK custom fusions, which cannot fuse with their
 neighbours.  On top of that, the new MLIR fusion emitters generate slower loops than the
 classic emitter for the small-vector arithmetic of the kinematics, the dynamics and the
 collision check.  So every intermediate of shape (paths, samples, capsules, spheres, 3)
-is written to memory and read back.  Turning the three off (`CPU_OPTIONS`) was measured
-in one process each, same inputs:
+is written to memory and read back.  Turning the three off (`CPU_OPTIONS`) measured, on
+that CPU in float32 (XLA's defaults -> these options):
 
-    path evaluator, P = 8192, N = 27, K = 8, float32     1.9e3 -> 5.5e3 paths/s
-    MJX inverse dynamics, 1e5 states                      2.3e4 -> 3.2e5 states/s
-    quick sweep (python -m ur5jax.sweep)                  45 s -> 32 s
+    path evaluator, thesis scene, P = 1e4, N = 27, K = 8   2.0e3 -> 4.9e3 paths/s
+    rnea inverse dynamics, 1e5 states                       1.2e6 -> 1.6e6 states/s
+    MJX inverse dynamics, 1e5 states                        2.6e4 -> 3.7e5 states/s
+    the default sweep (python -m ur5jax.sweep)              45 s -> 29-36 s
 
-`python -m benchmarks.evaluator` and `python -m benchmarks.dynamics` rerun these
-comparisons.  The options change only how XLA fuses and emits loops, not the
+`python -m benchmarks.evaluator` and `python -m benchmarks.dynamics` rerun the first
+three in one process each.  The options change only how XLA fuses and emits loops, not the
 arithmetic; results agree to rounding.
 
 The options are applied only to the outermost jit of a computation.  A jitted function

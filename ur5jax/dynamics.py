@@ -15,7 +15,6 @@ same numbers.  Two backends, both built from the same MjModel (SPEC.md section 4
 
 from __future__ import annotations
 
-import functools
 import jax
 import jax.numpy as jnp
 import mujoco

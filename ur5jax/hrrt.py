@@ -55,7 +55,6 @@ from __future__ import annotations
 
 import dataclasses
 import enum
-import functools
 import math
 from typing import NamedTuple
 

@@ -32,7 +32,6 @@ loop over individuals or samples, differentiable with jax.grad.
 from __future__ import annotations
 
 import dataclasses
-import functools
 from typing import Callable, NamedTuple
 
 import jax

@@ -12,7 +12,6 @@ explicitly and never reads `state.key`.
 """
 from __future__ import annotations
 
-import functools
 from typing import Any, Callable
 
 import jax
