@@ -2,6 +2,7 @@
 
 import json
 import os
+import socket
 import subprocess
 import sys
 from pathlib import Path
@@ -221,3 +222,50 @@ def test_seeds_shard_over_four_host_devices(tiny_sweep, tmp_path):
     sharded, single = fronts(out), fronts(tiny_sweep)
     assert len(sharded) == 4
     np.testing.assert_allclose(sharded[("direct", "thesis", 0)], single[("direct", "thesis", 0)], rtol=1e-6)
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("localhost", 0))
+        return s.getsockname()[1]
+
+
+def _two_processes(args):
+    """Run the sweep as 2 processes of 2 host devices each; [(returncode, stderr)]."""
+    env = {**os.environ, "XLA_FLAGS": "--xla_force_host_platform_device_count=2", "JAX_PLATFORMS": "cpu",
+           "JAX_ENABLE_X64": "1"}
+    script = "import sys, ur5jax.sweep as s; sys.exit(s.main(sys.argv[1:]))"
+    args = args + ["--distributed", "--coordinator", f"localhost:{_free_port()}", "--num-processes", "2"]
+    procs = [subprocess.Popen([sys.executable, "-c", script, *args, "--process-id", str(i)], env=env, cwd=ROOT,
+                              stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True) for i in range(2)]
+    return [(p.returncode, err) for p, (_, err) in ((p, p.communicate(timeout=600)) for p in procs)]
+
+
+def test_two_processes_share_the_seeds(tiny_sweep, tmp_path):
+    """--distributed with 2 processes of 2 host devices each: the 4 seeds run one per
+    device of both processes, process 0 alone writes, and seed 0 matches the single-device
+    run of the same configuration."""
+    out = tmp_path / "two_processes"
+    done = _two_processes(TINY + ["--methods", "direct", "--seeds", "0,1,2,3", "--out", str(out)])
+    for code, err in done:
+        assert code == 0, err[-2000:]
+    assert "runs written" in done[0][1] and "runs written" not in done[1][1]
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["processes"] == 2 and len(summary["devices"]) == 4
+    assert all(r["devices"] == 4 for r in summary["runs"])
+    sharded, single = fronts(out), fronts(tiny_sweep)
+    assert len(sharded) == 4
+    np.testing.assert_allclose(sharded[("direct", "thesis", 0)], single[("direct", "thesis", 0)], rtol=1e-6)
+
+
+def test_two_processes_refuse_seeds_that_do_not_divide(tmp_path):
+    out = tmp_path / "three_seeds"
+    done = _two_processes(TINY + ["--methods", "direct", "--seeds", "0,1,2", "--out", str(out)])
+    for code, err in done:
+        assert code == 2 and "3 seeds do not divide over the 4 devices" in err, err[-2000:]
+    assert not out.exists()
+
+
+def test_process_options_need_distributed(capsys, tmp_path):
+    code, err = run_main(TINY + ["--coordinator", "localhost:1", "--out", str(tmp_path / "x")], capsys)
+    assert code == 2 and "need --distributed" in err and not (tmp_path / "x").exists()

@@ -1,7 +1,7 @@
 """`python -m ur5jax.sweep`: a grid of methods x scenes x seeds, with resumable results.
 
     python -m ur5jax.sweep [--preset quick|thesis|large] [--config FILE] [--out DIR]
-                           [--resume] [--key value ...]
+                           [--resume] [--fresh] [--key value ...] [--distributed ...]
 
 Per (method, scene) group, all seeds run as one vmapped batch (sharded over the devices
 when there are several); each run is the optimiser's compiled loop, advanced in chunks of
@@ -9,6 +9,10 @@ when there are several); each run is the optimiser's compiled loop, advanced in 
 sweep killed at any moment and started again with the same command continues from the
 last checkpoint and gives the same results as an uninterrupted one.  Outputs (SPEC.md
 section 11) in DIR: config.json, summary.json, fronts.csv, paths/*.npz, *.png, report.md.
+
+Several hosts: with --distributed every process runs this same command (one process per
+host), after jax.distributed.initialize; the seeds are sharded over the devices of all
+processes, and process 0 alone writes files and shows progress.
 
 Bad input stops before any work with one line on stderr and exit status 2.
 """
@@ -79,12 +83,34 @@ def _parse(argv):
     parser.add_argument("--out", help="output folder (default runs/PRESET)")
     parser.add_argument("--resume", action="store_true", help="continue a sweep in --out (also the default when --out holds the same configuration)")
     parser.add_argument("--fresh", action="store_true", help="delete --out and start again")
+    parser.add_argument("--distributed", action="store_true",
+                        help="one of several processes (hosts): call jax.distributed.initialize first")
+    parser.add_argument("--coordinator", help="with --distributed: HOST:PORT of process 0 (default: detected)")
+    parser.add_argument("--num-processes", type=int, help="with --distributed: how many processes")
+    parser.add_argument("--process-id", type=int, help="with --distributed: this process's index")
     return parser.parse_known_args(argv)
+
+
+def _start_distributed(args) -> None:
+    """jax.distributed.initialize, before anything starts a backend.  Without the three
+    values JAX detects them (SLURM, Open MPI, ...).  On CPU the processes' collectives go
+    through gloo."""
+    given = [args.coordinator, args.num_processes, args.process_id]
+    if not args.distributed:
+        if any(v is not None for v in given):
+            raise SweepError("--coordinator, --num-processes and --process-id need --distributed")
+        return
+    jax.config.update("jax_cpu_collectives_implementation", "gloo")
+    try:
+        jax.distributed.initialize(args.coordinator, args.num_processes, args.process_id)
+    except (RuntimeError, ValueError) as err:
+        raise SweepError(f"--distributed: {str(err).splitlines()[0]}") from None
 
 
 def prepare(argv) -> Prepared:
     """Parse, build and validate everything; raise SweepError with one line."""
     args, rest = _parse(argv)
+    _start_distributed(args)
     try:
         cfg = config_lib.build(args.preset, args.config, rest)
         robot = load_robot(cfg.robot or None)
@@ -96,6 +122,9 @@ def prepare(argv) -> Prepared:
             scenes[scene.name] = scene
     except (config_lib.ConfigError, SceneError, RobotError) as err:
         raise SweepError(str(err)) from None
+    if jax.process_count() > 1 and len(cfg.seeds) % jax.device_count():
+        raise SweepError(f"--distributed: {len(cfg.seeds)} seeds do not divide over the {jax.device_count()} "
+                         "devices of all processes; give a multiple of that many seeds")
     out = Path(args.out or f"runs/{cfg.preset}")
     fingerprint = _fingerprint(cfg, robot, scenes)
     if out.exists() and not out.is_dir():
@@ -153,15 +182,43 @@ def _jsonable(data):
 
 
 def _shard(tree, n_batch: int):
-    """Place the leading (seed) axis across the devices when it divides evenly; the
-    compiled init and chunks then run each device's seeds there (jax.sharding).
-    Returns (tree, number of devices used)."""
+    """Place the leading (seed) axis across the devices (of every process) when it divides
+    evenly; the compiled init and chunks then run each device's seeds there
+    (jax.sharding).  Every process holds the whole tree and contributes its devices'
+    rows.  Returns (tree, number of devices used)."""
     devices = jax.devices()
     if len(devices) < 2 or n_batch % len(devices):
         return tree, 1
     mesh = jax.sharding.Mesh(np.array(devices), ("seeds",))
     sharding = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("seeds"))
-    return jax.device_put(tree, sharding), len(devices)
+
+    def place(leaf):
+        rows = np.asarray(leaf)
+        return jax.make_array_from_callback(rows.shape, sharding, lambda index: rows[index])
+
+    return jax.tree_util.tree_map(place, tree), len(devices)
+
+
+def _to_host(tree):
+    """NumPy copies of arrays that may be sharded over the devices of several processes."""
+    if jax.process_count() == 1:
+        return jax.device_get(tree)
+    from jax.experimental import multihost_utils
+
+    return multihost_utils.process_allgather(tree, tiled=True)
+
+
+def _primary() -> bool:
+    """Whether this process writes the files and shows progress (process 0)."""
+    return jax.process_index() == 0
+
+
+def _barrier(name: str) -> None:
+    """Wait for every process (no-op with one)."""
+    if jax.process_count() > 1:
+        from jax.experimental import multihost_utils
+
+        multihost_utils.sync_global_devices(name)
 
 
 def reference_point(prep: Prepared, scene_name: str) -> np.ndarray:
@@ -227,7 +284,8 @@ def run_group(prep: Prepared, method_name: str, scene_name: str, progress) -> li
         spent = np.asarray(restored["spent"])
 
     compiled_chunks = {}
-    bar = progress(total=total, initial=done, desc=f"{method_name} on {scene_name}", unit="gen", leave=False)
+    bar = progress(total=total, initial=done, desc=f"{method_name} on {scene_name}", unit="gen", leave=False,
+                   disable=not _primary())
     while done < total:
         k = min(cfg.chunk, total - done)
         if k not in compiled_chunks:
@@ -237,7 +295,7 @@ def run_group(prep: Prepared, method_name: str, scene_name: str, progress) -> li
             compile_s += time.perf_counter() - t0
         state, hist = compiled_chunks[k](state)
         for key in history:
-            history[key][:, done : done + k] = np.asarray(hist[key])
+            history[key][:, done : done + k] = _to_host(hist[key])
         done += k
         elapsed = spent + [time.perf_counter() - start, compile_s]
         checkpoints.save(done, {"state": state, "history": history, "spent": elapsed})
@@ -247,7 +305,7 @@ def run_group(prep: Prepared, method_name: str, scene_name: str, progress) -> li
     wall_s, compile_s = spent + [time.perf_counter() - start, compile_s]
 
     runs = []
-    state = jax.device_get(state)
+    state = _to_host(state)
     paths_dir = prep.out / "paths"
     for i, seed in enumerate(cfg.seeds):
         one = jax.tree_util.tree_map(lambda a: a[i], state)
@@ -273,9 +331,12 @@ def run_group(prep: Prepared, method_name: str, scene_name: str, progress) -> li
             "front": [[float(a), float(b)] for a, b in front],
             "history": {k: [None if np.isnan(v) else float(v) for v in history[k][i]] for k in history},
         })
-        _save_best_path(prep, method, res, paths_dir / f"{method_name}-{scene_name}-seed{seed}.npz")
-    results.write_json(done_file, {"runs": runs})
-    shutil.rmtree(group_dir / "checkpoints", ignore_errors=True)
+        if _primary():
+            _save_best_path(prep, method, res, paths_dir / f"{method_name}-{scene_name}-seed{seed}.npz")
+    _barrier(f"{group_dir.name} done")  # every process has closed its checkpoints
+    if _primary():
+        results.write_json(done_file, {"runs": runs})
+        shutil.rmtree(group_dir / "checkpoints", ignore_errors=True)
     return runs
 
 
@@ -305,31 +366,36 @@ def main(argv=None) -> int:
     from tqdm import tqdm  # the progress-bar library
 
     cfg = prep.config
-    if prep.replace:
-        shutil.rmtree(prep.out)
-    prep.out.mkdir(parents=True, exist_ok=True)
-    for stale in prep.out.rglob(".*.tmp"):  # left by a kill during an atomic write
-        stale.unlink()
-    results.write_json(prep.out / "config.json", cfg.to_dict())
-    results.write_json(prep.out / "fingerprint.json", prep.fingerprint)
+    primary = _primary()
+    _barrier("validated")  # every process has read --out before process 0 changes it
+    if primary:
+        if prep.replace:
+            shutil.rmtree(prep.out)
+        prep.out.mkdir(parents=True, exist_ok=True)
+        for stale in prep.out.rglob(".*.tmp"):  # left by a kill during an atomic write
+            stale.unlink()
+        results.write_json(prep.out / "config.json", cfg.to_dict())
+        results.write_json(prep.out / "fingerprint.json", prep.fingerprint)
+    _barrier("out ready")
     groups = [(m, s) for s in prep.scenes for m in cfg.methods]
     runs = []
-    with tqdm(total=len(groups), desc="sweep", unit="group") as bar:
+    with tqdm(total=len(groups), desc="sweep", unit="group", disable=not primary) as bar:
         for method_name, scene_name in groups:
             bar.set_postfix_str(f"{method_name} on {scene_name}")
             runs.extend(run_group(prep, method_name, scene_name, tqdm))
             bar.update(1)
     summary = {"config": cfg.to_dict(), "runs": [{k: v for k, v in r.items() if k != "history"} for r in runs],
-               "devices": [str(d) for d in jax.devices()],
+               "devices": [str(d) for d in jax.devices()], "processes": jax.process_count(),
                "hrrt": {name: {"success_rate": p.success_rate, "best_length_rad": float(p.length[p.best_tree]),
                                "wall_s": prep.plan_seconds[name]}
                         for name, p in prep.plans.items()}}
-    results.write_fronts_csv(prep.out / "fronts.csv", runs)
-    from ur5jax import report
+    if primary:
+        results.write_fronts_csv(prep.out / "fronts.csv", runs)
+        from ur5jax import report
 
-    report.write_all(prep.out, cfg, runs, prep)
-    results.write_json(prep.out / "summary.json", summary)
-    print(f"ur5jax.sweep: {len(runs)} runs written to {prep.out}", file=sys.stderr)
+        report.write_all(prep.out, cfg, runs, prep)
+        results.write_json(prep.out / "summary.json", summary)
+        print(f"ur5jax.sweep: {len(runs)} runs written to {prep.out}", file=sys.stderr)
     return 0
 
 
