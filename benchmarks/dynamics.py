@@ -40,13 +40,13 @@ def main() -> None:
 
     rows = []
     for label, options in (("XLA defaults", {}), ("ur5jax options", compiler.options())):
-        mjx_rate = None
+        timed = {}
         for backend in ("mjx", "rnea"):
             fn = lambda q, qd, qdd, b=backend: ur5jax.inverse_dynamics(robot, q, qd, qdd, backend=b)
-            compile_s, run_s = time_compiled(fn, *states, compiler_options=options)
-            rate = args.batch / run_s
-            mjx_rate = mjx_rate or rate
-            rows.append([f"{backend} (jit+vmap, {label})", args.batch, compile_s, run_s, rate, rate / mjx_rate])
+            timed[backend] = time_compiled(fn, *states, compiler_options=options)
+        for backend, (compile_s, run_s) in timed.items():
+            ratio = timed["mjx"][1] / run_s
+            rows.append([f"{backend} (jit+vmap, {label})", args.batch, compile_s, run_s, args.batch / run_s, ratio])
 
     model, data = robot.mj_model, mujoco.MjData(robot.mj_model)
     host = [np.asarray(s[: args.c_loop], np.float64) for s in states]

@@ -10,9 +10,11 @@ sharding: host devices share the same cores).  The sweep shards each group's see
 its devices (ur5jax/sweep.py, jax.sharding), so every count must divide the preset's
 seed count (8 for `large`).
 
-Printed per count: the sweep's wall time, its compile time, the path evaluations per
-second on the wall time and on the time spent outside compilation, and the efficiency
-(rate / n) / rate(1 device).  Issue target: >= 85% at 4 GPUs.
+Printed per count: the sweep's wall time (interpreter start-up and figures included),
+its compile and HRRT times, the path evaluations per second on the wall time and on the
+time outside compilation and HRRT planning (which do not shard), and the efficiency
+(wall rate / n) / (wall rate on 1 device).  Issue target: >= 85% at 4 GPUs.  A count
+whose sweep did not shard over all its devices stops the benchmark.
 """
 
 from __future__ import annotations
@@ -58,10 +60,12 @@ def run_one(n: int, platform: str, args, extra: list[str]) -> dict:
     wall = time.perf_counter() - start
     summary = json.loads((out / "summary.json").read_text())
     runs = summary["runs"]
+    if any(r["devices"] != n for r in runs):
+        raise SystemExit(f"benchmarks.scaling: the sweep on {n} devices did not shard over all of them "
+                         "(the seed count must be a multiple of every device count)")
     groups = {(r["method"], r["scene"]): r for r in runs}  # compile and planner time are per group
     return {
         "devices": n,
-        "used": max(r["devices"] for r in runs),
         "wall_s": wall,
         "compile_s": sum(r["compile_s"] for r in groups.values()),
         "planner_s": sum(h["wall_s"] for h in summary["hrrt"].values()),
@@ -86,17 +90,17 @@ def main() -> None:
 
     measured = [run_one(n, platform, args, extra) for n in counts]
     base = next((m for m in measured if m["devices"] == 1), measured[0])
-    base_rate = base["evaluations"] / base["wall_s"] / base["used"]
+    base_rate = base["evaluations"] / base["wall_s"] / base["devices"]
     rows = []
     for m in measured:
         rate = m["evaluations"] / m["wall_s"]
-        busy = m["evaluations"] / max(m["wall_s"] - m["compile_s"], 1e-9)
-        rows.append([m["devices"], m["used"], m["wall_s"], m["compile_s"], m["planner_s"], m["evaluations"],
-                     rate, busy, rate / m["used"] / base_rate])
+        busy = m["evaluations"] / max(m["wall_s"] - m["compile_s"] - m["planner_s"], 1e-9)
+        rows.append([m["devices"], m["wall_s"], m["compile_s"], m["planner_s"], m["evaluations"], rate, busy,
+                     rate / m["devices"] / base_rate])
     print_table(
         f"sweep scaling, preset {args.preset}, {args.generations} generations, {platform}",
-        ["devices", "sharded over", "wall_s", "compile_s", "hrrt_s", "evaluations", "paths/s",
-         "paths/s outside compile", "efficiency vs 1"],
+        ["devices", "wall_s", "compile_s", "hrrt_s", "evaluations", "paths/s", "paths/s outside compile+hrrt",
+         f"efficiency vs {base['devices']}"],
         rows,
     )
 

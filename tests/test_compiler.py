@@ -32,8 +32,10 @@ def test_jit_matches_jax_jit_at_top_level_nested_and_under_vmap():
     x = jnp.linspace(0.0, 3.0, 24).reshape(4, 6)
     expected = np.asarray(jax.jit(_kernel, static_argnames="power")(x, power=3))
     np.testing.assert_allclose(fast(x, power=3), expected, rtol=1e-12)
-    # inside another jit the call is staged into the outer program (no options of its own)
+    # inside another jit the call is staged into the outer program (no options of its own),
+    # with traced arguments and with constant ones alone (which jax refuses with options)
     np.testing.assert_allclose(jax.jit(lambda y: fast(y, power=3))(x), expected, rtol=1e-12)
+    np.testing.assert_allclose(jax.jit(lambda s: s * fast(x, power=3))(2.0), 2.0 * expected, rtol=1e-12)
     np.testing.assert_allclose(jax.vmap(lambda row: fast(row, power=3))(x), expected, rtol=1e-12)
     assert fast.fun is _kernel and fast.__name__ == "_kernel"
 
@@ -58,3 +60,17 @@ def test_evaluator_compiles_without_ynnpack_fusions(robot64):
     evaluate = problem.make_evaluator(robot64, scene, enc, problem.ProblemConfig(samples_per_segment=2))
     x = jnp.tile(encodings.initial_guess(enc, 6.0), (3, 1))
     assert "__ynn_fusion" not in evaluate.lower(x).compile().as_text()
+
+
+def test_evaluator_with_options_agrees_with_xla_defaults(robot64):
+    """The options change fusion, not arithmetic: the same scores to rounding (float64)."""
+    scene = load_scene(robot64, "thesis")
+    enc = encodings.make_encoding("direct", 5, scene.q_start, scene.q_goal)
+    evaluate = problem.make_evaluator(robot64, scene, enc, problem.ProblemConfig(samples_per_segment=3),
+                                      breakdown=True)
+    rng = np.random.default_rng(1)
+    x = jnp.asarray(np.asarray(encodings.initial_guess(enc, 6.0)) + rng.normal(0, 0.3, (16, enc.lower.shape[0])))
+    fast, default = evaluate(x), jax.jit(evaluate.fun)(x)
+    assert float(jnp.max(fast[1])) > 0  # some paths violate constraints, so the breakdown is exercised
+    for a, b in zip(fast, default):
+        np.testing.assert_allclose(a, b, rtol=1e-10, atol=1e-12)

@@ -230,15 +230,25 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-def _two_processes(args):
-    """Run the sweep as 2 processes of 2 host devices each; [(returncode, stderr)]."""
+def _two_processes(args, logs: Path):
+    """Run the sweep as 2 processes of 2 host devices each; [(returncode, stderr)].  The
+    logs go to files, not pipes: a full pipe would stall one process at a barrier."""
     env = {**os.environ, "XLA_FLAGS": "--xla_force_host_platform_device_count=2", "JAX_PLATFORMS": "cpu",
            "JAX_ENABLE_X64": "1"}
     script = "import sys, ur5jax.sweep as s; sys.exit(s.main(sys.argv[1:]))"
     args = args + ["--distributed", "--coordinator", f"localhost:{_free_port()}", "--num-processes", "2"]
-    procs = [subprocess.Popen([sys.executable, "-c", script, *args, "--process-id", str(i)], env=env, cwd=ROOT,
-                              stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True) for i in range(2)]
-    return [(p.returncode, err) for p, (_, err) in ((p, p.communicate(timeout=600)) for p in procs)]
+    logs.mkdir()
+    procs = []
+    for i in range(2):
+        with open(logs / f"process{i}.err", "w") as err:
+            procs.append(subprocess.Popen([sys.executable, "-c", script, *args, "--process-id", str(i)], env=env,
+                                          cwd=ROOT, stdout=subprocess.DEVNULL, stderr=err))
+    try:
+        codes = [p.wait(timeout=600) for p in procs]
+    finally:
+        for p in procs:
+            p.kill()
+    return [(code, (logs / f"process{i}.err").read_text()) for i, code in enumerate(codes)]
 
 
 def test_two_processes_share_the_seeds(tiny_sweep, tmp_path):
@@ -246,7 +256,7 @@ def test_two_processes_share_the_seeds(tiny_sweep, tmp_path):
     device of both processes, process 0 alone writes, and seed 0 matches the single-device
     run of the same configuration."""
     out = tmp_path / "two_processes"
-    done = _two_processes(TINY + ["--methods", "direct", "--seeds", "0,1,2,3", "--out", str(out)])
+    done = _two_processes(TINY + ["--methods", "direct", "--seeds", "0,1,2,3", "--out", str(out)], tmp_path / "logs")
     for code, err in done:
         assert code == 0, err[-2000:]
     assert "runs written" in done[0][1] and "runs written" not in done[1][1]
@@ -260,7 +270,7 @@ def test_two_processes_share_the_seeds(tiny_sweep, tmp_path):
 
 def test_two_processes_refuse_seeds_that_do_not_divide(tmp_path):
     out = tmp_path / "three_seeds"
-    done = _two_processes(TINY + ["--methods", "direct", "--seeds", "0,1,2", "--out", str(out)])
+    done = _two_processes(TINY + ["--methods", "direct", "--seeds", "0,1,2", "--out", str(out)], tmp_path / "logs")
     for code, err in done:
         assert code == 2 and "3 seeds do not divide over the 4 devices" in err, err[-2000:]
     assert not out.exists()

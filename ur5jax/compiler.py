@@ -1,7 +1,7 @@
 """XLA compiler options for ur5jax's jitted functions, and the `jit` that applies them.
 
 On XLA:CPU (jax 0.10.2, this project's 2-core CPU), three defaults of the compiler make
-ur5jax's programs several times slower.  They route every reduction and many elementwise
+ur5jax's programs 1.3x to 14x slower.  They route every reduction and many elementwise
 clusters through YNNPACK / XNNPACK custom fusions, which cannot fuse with their
 neighbours.  On top of that, the new MLIR fusion emitters generate slower loops than the
 classic emitter for the small-vector arithmetic of the kinematics, the dynamics and the
@@ -73,13 +73,15 @@ def options() -> dict[str, Any]:
 class _Jit:
     """jax.jit(fun, **kwargs) that adds options() when it is the outermost jit.
 
-    jax refuses compile options on a jit staged into another one (its options are the
-    outer one's), so a call with a tracer among its arguments goes to a plain jit.  The
-    optioned jit is built at the first top-level call: the backend is unknown before,
-    and asking for it at import time would start it before a user can set XLA_FLAGS or
-    call jax.distributed.initialize.  `lower`, `trace` and the other attributes of
-    jax.jit's function are forwarded to the optioned one.  `fun` is the undecorated
-    function (the benchmarks jit it with XLA's defaults for a baseline).
+    jax refuses compile options on a jit staged into another one (the outer one's
+    options apply), so a call with a tracer among its arguments goes to a plain jit, and
+    so does a call inside a jit with constant arguments only, which jax reports with a
+    ValueError.  Under an eager vmap or grad the call also goes to the plain jit: correct,
+    without the options.  The optioned jit is built at the first top-level call: the
+    backend is unknown before, and asking for it at import time would start it before a
+    user can set XLA_FLAGS or call jax.distributed.initialize.  `lower`, `trace` and the
+    other attributes of jax.jit's function are forwarded to the optioned one.  `fun` is
+    the undecorated function (the benchmarks jit it with XLA's defaults for a baseline).
     """
 
     def __init__(self, fun: Callable, kwargs: dict):
@@ -90,7 +92,7 @@ class _Jit:
         functools.update_wrapper(self, fun)
 
     def _get(self):
-        if self._top is None:
+        if self.__dict__.get("_top") is None:
             self._top = jax.jit(self.fun, compiler_options=options(), **self._kwargs)
         return self._top
 
@@ -98,10 +100,15 @@ class _Jit:
         leaves = jax.tree_util.tree_leaves((args, kwargs))
         if any(isinstance(leaf, jax.core.Tracer) for leaf in leaves):
             return self._plain(*args, **kwargs)
-        return self._get()(*args, **kwargs)
+        try:
+            return self._get()(*args, **kwargs)
+        except ValueError as err:  # staged into an outer jit with constant arguments only
+            if "can only be passed to top-level" not in str(err):
+                raise
+            return self._plain(*args, **kwargs)
 
     def __getattr__(self, name):
-        if name.startswith("__"):
+        if name.startswith("__") or name == "_top":
             raise AttributeError(name)
         return getattr(self._get(), name)
 

@@ -12,7 +12,8 @@ section 11) in DIR: config.json, summary.json, fronts.csv, paths/*.npz, *.png, r
 
 Several hosts: with --distributed every process runs this same command (one process per
 host), after jax.distributed.initialize; the seeds are sharded over the devices of all
-processes, and process 0 alone writes files and shows progress.
+processes.  --out must be one shared folder: every process writes its part of the orbax
+checkpoints there, and process 0 alone writes the results and shows progress.
 
 Bad input stops before any work with one line on stderr and exit status 2.
 """
@@ -294,8 +295,9 @@ def run_group(prep: Prepared, method_name: str, scene_name: str, progress) -> li
             compiled_chunks[k] = chunk_fn.lower(state).compile()
             compile_s += time.perf_counter() - t0
         state, hist = compiled_chunks[k](state)
+        hist = _to_host(hist)
         for key in history:
-            history[key][:, done : done + k] = _to_host(hist[key])
+            history[key][:, done : done + k] = hist[key]
         done += k
         elapsed = spent + [time.perf_counter() - start, compile_s]
         checkpoints.save(done, {"state": state, "history": history, "spent": elapsed})
