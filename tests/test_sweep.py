@@ -16,6 +16,15 @@ from ur5jax import results, sweep
 TINY = ["--population", "6", "--generations", "4", "--chunk", "2", "--n_waypoints", "2",
         "--problem.samples_per_segment", "2", "--planner_trees", "4", "--init_duration", "6"]
 ROOT = Path(__file__).resolve().parent.parent
+# the sweep in a subprocess, with host devices set up by the environment
+SWEEP_SCRIPT = "import sys, ur5jax.sweep as s; sys.exit(s.main(sys.argv[1:]))"
+
+
+def host_devices_env(count: int) -> dict:
+    """count CPU devices, float64 as in this test session (conftest.py), so that runs
+    compare with the in-process ones."""
+    return {**os.environ, "XLA_FLAGS": f"--xla_force_host_platform_device_count={count}", "JAX_PLATFORMS": "cpu",
+            "JAX_ENABLE_X64": "1"}
 
 
 def run_main(args, capsys):
@@ -208,14 +217,10 @@ def test_crash_after_a_checkpoint_then_resume_equals_clean_run(tiny_sweep, tmp_p
 def test_seeds_shard_over_four_host_devices(tiny_sweep, tmp_path):
     """XLA_FLAGS gives 4 CPU devices: 4 seeds run one per device, and seed 0 matches the
     single-device run of the same configuration."""
-    # float64 as in this test session (conftest.py), so the two runs compare exactly
-    env = {**os.environ, "XLA_FLAGS": "--xla_force_host_platform_device_count=4", "JAX_PLATFORMS": "cpu",
-           "JAX_ENABLE_X64": "1"}
     out = tmp_path / "sharded"
-    script = "import sys, ur5jax.sweep as s; sys.exit(s.main(sys.argv[1:]))"
     args = TINY + ["--methods", "direct", "--seeds", "0,1,2,3", "--out", str(out)]
-    done = subprocess.run([sys.executable, "-c", script, *args], env=env, cwd=ROOT, capture_output=True, text=True,
-                          timeout=600)
+    done = subprocess.run([sys.executable, "-c", SWEEP_SCRIPT, *args], env=host_devices_env(4), cwd=ROOT,
+                          capture_output=True, text=True, timeout=600)
     assert done.returncode == 0, done.stderr[-2000:]
     summary = json.loads((out / "summary.json").read_text())
     assert len(summary["devices"]) == 4 and all(r["devices"] == 4 for r in summary["runs"])
@@ -233,16 +238,13 @@ def _free_port() -> int:
 def _two_processes(args, logs: Path):
     """Run the sweep as 2 processes of 2 host devices each; [(returncode, stderr)].  The
     logs go to files, not pipes: a full pipe would stall one process at a barrier."""
-    env = {**os.environ, "XLA_FLAGS": "--xla_force_host_platform_device_count=2", "JAX_PLATFORMS": "cpu",
-           "JAX_ENABLE_X64": "1"}
-    script = "import sys, ur5jax.sweep as s; sys.exit(s.main(sys.argv[1:]))"
     args = args + ["--distributed", "--coordinator", f"localhost:{_free_port()}", "--num-processes", "2"]
     logs.mkdir()
     procs = []
     for i in range(2):
         with open(logs / f"process{i}.err", "w") as err:
-            procs.append(subprocess.Popen([sys.executable, "-c", script, *args, "--process-id", str(i)], env=env,
-                                          cwd=ROOT, stdout=subprocess.DEVNULL, stderr=err))
+            procs.append(subprocess.Popen([sys.executable, "-c", SWEEP_SCRIPT, *args, "--process-id", str(i)],
+                                          env=host_devices_env(2), cwd=ROOT, stdout=subprocess.DEVNULL, stderr=err))
     try:
         codes = [p.wait(timeout=600) for p in procs]
     finally:
