@@ -9,16 +9,21 @@ or sweep chunk again (a new closure, so a new jit), and the sweep tests start
 subprocesses that compile it once more.  JAX's persistent compilation cache, in a fresh
 folder per session (`COMPILATION_CACHE`) that is set through the environment before jax
 is imported, serves those repeats from disk: to this process and, as the subprocesses
-inherit the environment, to them.  The folder is deleted at the end, so no test depends
-on an earlier run.  A cache hit returns the executable XLA compiled for the same program
-and options, so results do not change.
+inherit the environment, to them, and to the pytest-xdist workers (pyproject.toml runs
+one per core): the session that creates the folder deletes it at the end, so no test
+depends on an earlier run.  A cache hit returns the executable XLA compiled for the
+same program and options, so results do not change.
 """
 
 import os
 import shutil
 import tempfile
 
-COMPILATION_CACHE = tempfile.mkdtemp(prefix="ur5jax-test-jax-cache-")
+_CACHE_KEY = "UR5JAX_TEST_COMPILATION_CACHE"
+OWNS_CACHE = _CACHE_KEY not in os.environ  # an xdist worker inherits its controller's folder
+if OWNS_CACHE:
+    os.environ[_CACHE_KEY] = tempfile.mkdtemp(prefix="ur5jax-test-jax-cache-")
+COMPILATION_CACHE = os.environ[_CACHE_KEY]
 os.environ["JAX_COMPILATION_CACHE_DIR"] = COMPILATION_CACHE
 os.environ["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"] = "0"  # default 1 s: most test programs compile faster
 os.environ["JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES"] = "0"
@@ -33,8 +38,16 @@ import pytest  # noqa: E402
 import ur5jax  # noqa: E402
 
 
+def pytest_xdist_auto_num_workers(config):
+    """`-n auto` (pyproject.toml): one worker per core, at most 4.  Each worker is a JAX
+    process of its own (about 1 GiB) that compiles on one thread, and its session
+    fixtures (robots, scenes) are built once per worker."""
+    return max(1, min(os.cpu_count() or 1, 4))
+
+
 def pytest_unconfigure(config):
-    shutil.rmtree(COMPILATION_CACHE, ignore_errors=True)
+    if OWNS_CACHE:
+        shutil.rmtree(COMPILATION_CACHE, ignore_errors=True)
 
 
 @pytest.fixture(scope="session")
