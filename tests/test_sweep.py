@@ -195,6 +195,24 @@ def test_resume_refuses_changed_scene_contents(tiny_sweep, tmp_path, capsys):
     assert code == 2 and "other scene contents" in err
 
 
+@pytest.mark.parametrize("damaged", ["config.json", "fingerprint.json"])
+def test_damaged_stamp_is_one_line_and_touches_nothing(tiny_sweep, tmp_path, capsys, damaged):
+    """A config.json or fingerprint.json cut short (a disk filled up, a hand edit) is one line
+    naming the file, exit status 2, and the folder is left as it was."""
+    out = tmp_path / "copy"
+    out.mkdir()
+    for name in ("config.json", "fingerprint.json"):
+        (out / name).write_text((tiny_sweep / name).read_text())
+    text = (out / damaged).read_text()
+    (out / damaged).write_text(text[: len(text) // 2])
+    before = files_of(out)
+    code, err = run_main(TINY + ["--methods", "direct,two_layer", "--out", str(out)], capsys)
+    lines = err.strip().splitlines()
+    assert code == 2 and len(lines) == 1, err
+    assert f"{out / damaged} cannot be read (JSONDecodeError" in lines[0] and "--fresh" in lines[0]
+    assert files_of(out) == before
+
+
 def without_timings(data):
     """`data` less every field whose name ends in _s (wall_s, compile_s, planner_s)."""
     if isinstance(data, dict):

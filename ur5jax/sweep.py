@@ -194,6 +194,16 @@ def _lock(out: Path) -> results.FolderLock | None:
     return lock
 
 
+def _read_stamp(path: Path):
+    """config.json or fingerprint.json of the sweep in --out; a damaged one is a SweepError
+    (the folder cannot be resumed, only replaced), not a traceback."""
+    try:
+        return json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
+        raise SweepError(f"{path} cannot be read ({type(err).__name__}: {err}); "
+                         "use --fresh to replace the sweep, or --out elsewhere") from None
+
+
 def _prepare_out(args, cfg, robot, scenes, out: Path, lock) -> Prepared:
     """prepare()'s second half, with --out locked: check what --out holds, plan the paths."""
     fingerprint = _fingerprint(cfg, robot, scenes)
@@ -202,14 +212,14 @@ def _prepare_out(args, cfg, robot, scenes, out: Path, lock) -> Prepared:
     if leftovers and not is_sweep:
         raise SweepError(f"{out} exists and is not a sweep folder; choose another --out")
     if is_sweep and not args.fresh:
-        previous = json.loads((out / "config.json").read_text())
+        previous = _read_stamp(out / "config.json")
         if previous != _jsonable(cfg.to_dict()):
             raise SweepError(
                 f"{out} holds a sweep with another configuration; use --out elsewhere, --fresh to replace it, "
                 f"or --config {out / 'config.json'} to resume it"
             )
         stamp = out / "fingerprint.json"
-        if stamp.exists() and json.loads(stamp.read_text()) != _jsonable(fingerprint):
+        if stamp.exists() and _read_stamp(stamp) != _jsonable(fingerprint):
             raise SweepError(
                 f"{out} was run with other scene contents, robot file, precision or device count; "
                 "use --fresh to start it again"
