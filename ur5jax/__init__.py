@@ -2,7 +2,7 @@
 
 The public API (SPEC.md section 10) is re-exported here; everything else lives in the
 modules named for what they compute (robot, kinematics, dynamics, collision, scene,
-spline, encodings, problem, optim, metrics, hrrt, methods, config, sweep).
+spline, encodings, problem, optim, metrics, hrrt, refine, methods, config, sweep).
 """
 
 from ur5jax.dynamics import inverse_dynamics
@@ -20,6 +20,9 @@ from ur5jax.kinematics import (
 from ur5jax.metrics import hypervolume, igd
 from ur5jax.optim import OptimizeResult, optimize
 from ur5jax.problem import CONSTRAINTS, ProblemConfig, make_evaluator
+# `ur5jax.refine` is the function below; the module's other names are imported as
+# `from ur5jax.refine import HybridConfig, run`, which finds the module itself.
+from ur5jax.refine import HybridConfig, refine
 from ur5jax.robot import Robot, RobotError, load_robot
 from ur5jax.scene import Scene, SceneError, get_scene, load_scene
 
@@ -28,6 +31,7 @@ __all__ = [
     "HRRTConfig",
     "HRRTError",
     "HRRTResult",
+    "HybridConfig",
     "OptimizeResult",
     "ProblemConfig",
     "Robot",
@@ -50,4 +54,5 @@ __all__ = [
     "manipulability",
     "optimize",
     "plan_hrrt",
+    "refine",
 ]

@@ -256,6 +256,10 @@ def _nadir(state: MOEADState) -> Array:
     return jnp.max(held, axis=0)
 
 
+nadir = _nadir
+"""Public name of the nadir estimate (ur5jax.refine normalises as the replacement does)."""
+
+
 def init(key: Array, evaluate: Evaluate, lower, upper, population: int,
          options: MOEADOptions, initial_x=None) -> MOEADState:
     """Initial MOEA/D state: uniform random population, evaluated once.

@@ -1,0 +1,260 @@
+"""ur5jax.refine: the descent against a plain-Python transcription, the never-worse rule,
+the hybrid loop's pass schedule, and refinement of a colliding path of the arm.
+
+The oracle (`naive_descend`) follows the module docstring step by step for one row at a
+time with NumPy and a toy problem whose gradients are written out by hand: Adam's
+moment updates, the augmented Lagrangian or the growing penalty, the backtracking on
+CDP, the clip to the bounds.  The cases make the switches matter: the two constraint
+treatments, rho and the step size give different iterates here (asserted), so a
+descent that ignored one of them would fail.
+"""
+
+import dataclasses
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import ur5jax
+from ur5jax import methods, optim, problem
+from ur5jax.optim import moead
+from ur5jax.refine import (HybridConfig, boundary_subproblems, descend, refine_state,
+                           refinement_cost)
+from ur5jax.refine import run as run_hybrid
+from ur5jax.scene import get_scene
+
+LOWER, UPPER = np.array([-1.0, -1.0]), np.array([3.0, 2.0])
+TARGET = np.array([2.0, 0.0])
+
+
+def toy(x):
+    """f = (|x|^2, |x - (2, 0)|^2), cv = max(0, 1 - x0 - x1); x (P, 2)."""
+    f = jnp.stack([jnp.sum(x**2, axis=1), jnp.sum((x - TARGET) ** 2, axis=1)], axis=1)
+    return f, jnp.maximum(0.0, 1.0 - x[:, 0] - x[:, 1])
+
+
+def toy_numpy(x):
+    f = np.array([x @ x, (x - TARGET) @ (x - TARGET)])
+    grad_f = np.stack([2 * x, 2 * (x - TARGET)])                                     # (m, n)
+    cv = max(0.0, 1.0 - x[0] - x[1])
+    grad_cv = -np.ones(2) if cv > 0 else np.zeros(2)
+    return f, grad_f, cv, grad_cv
+
+
+def cdp_better(g_a, cv_a, g_b, cv_b):
+    if cv_a <= 0 and cv_b > 0:
+        return True
+    if cv_a > 0 and cv_b > 0:
+        return cv_a < cv_b
+    return cv_a <= 0 and cv_b <= 0 and g_a < g_b
+
+
+def naive_descend(x, weight, reference, scale, steps, step_size, constraint, rho):
+    """One row, weighted-sum decomposition: the points visited after x (S, n), their f, cv."""
+    b1, b2, eps = 0.9, 0.999, 1e-8
+    m = v = np.zeros_like(x)
+    multiplier, eta = 0.0, 1.0
+    best_x, best_g, best_cv = x, np.inf, np.inf
+    visited = []
+    for s in range(steps):
+        f, grad_f, cv, grad_cv = toy_numpy(x)
+        g = float(np.sum(weight * (f - reference) / scale))
+        grad = (weight / scale) @ grad_f
+        if constraint == "augmented_lagrangian":
+            grad = grad + (multiplier + rho * cv) * grad_cv
+        else:
+            grad = grad + rho * 2.0**s * grad_cv
+        m = b1 * m + (1 - b1) * grad
+        v = b2 * v + (1 - b2) * grad**2
+        update = -step_size * (m / (1 - b1 ** (s + 1))) / (np.sqrt(v / (1 - b2 ** (s + 1))) + eps)
+        if not cdp_better(best_g, best_cv, g, cv):
+            best_x, best_g, best_cv, eta = x, g, cv, min(1.0, 2.0 * eta)
+        else:
+            eta = 0.5 * eta
+        if constraint == "augmented_lagrangian":
+            multiplier += rho * cv
+        visited.append((x, f, cv))
+        x = np.clip(best_x + eta * update, LOWER, UPPER)
+    f, _, cv, _ = toy_numpy(x)
+    visited = visited[1:] + [(x, f, cv)]
+    return (np.array([p[0] for p in visited]), np.array([p[1] for p in visited]),
+            np.array([p[2] for p in visited]))
+
+
+STARTS = np.array([[0.1, 0.2], [-0.5, 0.4], [1.5, 1.0], [0.9, -0.8]])   # infeasible, infeasible, feasible, ...
+WEIGHTS = np.array([[1.0, 0.0], [0.3, 0.7], [0.5, 0.5], [0.0, 1.0]])
+REFERENCE, SCALE = np.array([-0.1, -0.2]), np.array([2.0, 4.0])
+STEPS = 12
+
+
+@functools.lru_cache(maxsize=None)   # one compile per case, shared by the two tests that use it
+def compiled_descend(constraint, rho, step_size):
+    config = HybridConfig(refine_steps=STEPS, step_size=step_size, constraint=constraint, penalty=rho)
+    return jax.jit(lambda x: descend(toy, x, jnp.asarray(LOWER), jnp.asarray(UPPER), jnp.asarray(WEIGHTS),
+                                            jnp.asarray(REFERENCE), jnp.asarray(SCALE), config, STEPS,
+                                            decomposition="weighted_sum"))(jnp.asarray(STARTS))
+
+
+@pytest.mark.parametrize("constraint, rho, step_size", [
+    ("augmented_lagrangian", 10.0, 0.2), ("augmented_lagrangian", 0.5, 0.2), ("penalty", 0.5, 0.2),
+    ("penalty", 0.5, 0.05)])
+def test_descend_matches_the_plain_transcription(constraint, rho, step_size):
+    visited = compiled_descend(constraint, rho, step_size)
+    for row in range(len(STARTS)):
+        x, f, cv = naive_descend(STARTS[row], WEIGHTS[row], REFERENCE, SCALE, STEPS, step_size, constraint, rho)
+        np.testing.assert_allclose(np.asarray(visited.x[:, row]), x, rtol=1e-10, atol=1e-12)
+        np.testing.assert_allclose(np.asarray(visited.f[:, row]), f, rtol=1e-10, atol=1e-12)
+        np.testing.assert_allclose(np.asarray(visited.cv[:, row]), cv, rtol=1e-10, atol=1e-12)
+
+
+def test_the_switches_change_the_iterates():
+    """The cases above differ pairwise, so the transcription test sees every switch."""
+    runs = [np.asarray(compiled_descend(*case).x) for case in [("augmented_lagrangian", 10.0, 0.2),
+                                                       ("augmented_lagrangian", 0.5, 0.2),
+                                                       ("penalty", 0.5, 0.2), ("penalty", 0.5, 0.05)]]
+    for a in range(len(runs)):
+        for b in range(a):
+            assert np.max(np.abs(runs[a] - runs[b])) > 1e-3
+
+
+def test_refine_never_returns_a_worse_point_and_improves_some():
+    f0, cv0 = toy(jnp.asarray(STARTS))
+    out = ur5jax.refine(toy, STARTS, LOWER, UPPER, weights=WEIGHTS, steps=8, step_size=0.3)
+    ideal = np.minimum(np.min(np.asarray(f0), axis=0), np.asarray(out.f).min(axis=0))
+    scale = np.asarray(f0).max(axis=0) - np.asarray(f0).min(axis=0)
+
+    def g(f):
+        return np.asarray(moead.scalarise(jnp.asarray(f), jnp.asarray(WEIGHTS), jnp.asarray(ideal),
+                                          jnp.asarray(scale), "tchebycheff", 5.0))
+
+    g0, g1 = g(f0), g(out.f)
+    for row in range(len(STARTS)):
+        assert not cdp_better(g0[row], float(cv0[row]), g1[row], float(out.cv[row]))
+    np.testing.assert_array_equal(np.asarray(out.improved), [True] * 4)
+    assert np.all(np.asarray(out.cv) == 0)                   # the two infeasible starts were repaired
+    one = ur5jax.refine(toy, STARTS[2], LOWER, UPPER, weights=WEIGHTS[2], ideal=ideal, scale=scale)
+    assert one.x.shape == (2,) and one.f.shape == (2,) and one.cv.shape == ()
+
+
+@pytest.mark.parametrize("kwargs, message", [
+    (dict(step_size=-0.1), "step_size must be a positive"), (dict(steps=0), "refine_steps must be"),
+    (dict(constraint="barrier"), "constraint must be one of"), (dict(decomposition="max"), "decomposition")])
+def test_refine_refuses_bad_settings(kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        ur5jax.refine(toy, STARTS, LOWER, UPPER, **kwargs)
+
+
+# ------------------------------------------------------------------ the hybrid loop on a toy problem
+
+P = 8
+
+
+def toy_state(epsilon_generations=0.0):
+    options = optim.make_options("moead", epsilon_generations=epsilon_generations)
+    return optim.init(jax.random.PRNGKey(3), toy, LOWER, UPPER, population=P, options=options), options
+
+
+def test_a_pass_never_worsens_a_subproblem_under_cdp():
+    state, options = toy_state()
+    config = HybridConfig(step_size=0.3)
+    one_pass = jax.jit(refine_state, static_argnames=("evaluate", "config", "steps"))
+    after = one_pass(state, toy, jnp.asarray(LOWER), jnp.asarray(UPPER), options, config, 6)
+    scale = np.where(np.asarray(moead.nadir(after)) - np.asarray(after.ideal) > 0,
+                     np.asarray(moead.nadir(after)) - np.asarray(after.ideal), 1.0)
+
+    def g(f):
+        return np.asarray(moead.scalarise(f, after.weights, after.ideal, jnp.asarray(scale), "tchebycheff", 5.0))
+
+    before_g, after_g = g(state.f), g(after.f)
+    worse = [cdp_better(before_g[i], float(state.cv[i]), after_g[i], float(after.cv[i])) for i in range(P)]
+    better = [cdp_better(after_g[i], float(after.cv[i]), before_g[i], float(state.cv[i])) for i in range(P)]
+    assert not any(worse) and sum(better) >= P // 2
+    np.testing.assert_allclose(np.asarray(toy(after.x)[0]), np.asarray(after.f), rtol=1e-12)
+    assert np.all(np.asarray(after.ideal) <= np.asarray(state.ideal))
+    volume = [ur5jax.hypervolume(np.asarray(s.archive.f)[np.asarray(s.archive.valid)], [30.0, 30.0])
+              for s in (state, after)]
+    assert volume[1] > volume[0]
+
+
+def test_run_places_the_passes_and_resumes_exactly():
+    """First pass before generation 0, a boundary pass before t = 2 (refine_every 2): the
+    same state as composing the pieces by hand; 2 + 2 generations equal 4, the second
+    call placing the pass at its first generation."""
+    state, options = toy_state(epsilon_generations=3.0)
+    config = HybridConfig(refine_every=2, refine_steps=2, extreme_steps=3, step_size=0.1)
+    lower, upper = jnp.asarray(LOWER), jnp.asarray(UPPER)
+    whole, history = run_hybrid(state, 0, toy, lower, upper, generations=4, options=options, config=config)
+    part, _ = run_hybrid(state, 0, toy, lower, upper, generations=2, options=options, config=config)
+    part, _ = run_hybrid(part, 2, toy, lower, upper, generations=2, options=options, config=config)
+
+    one_pass = jax.jit(refine_state, static_argnames=("evaluate", "config", "steps"))
+    by_hand = one_pass(state, toy, lower, upper, options, config, 2)
+    for t in range(4):
+        if t == 2:
+            by_hand = one_pass(by_hand, toy, lower, upper, options, config, 3, boundary_subproblems(by_hand.weights))
+        by_hand, _ = optim.run(by_hand, toy, lower, upper, generations=1, options=options)
+    for a, b in ((whole, by_hand), (whole, part)):
+        for name in ("x", "f", "cv", "ideal"):
+            np.testing.assert_allclose(np.asarray(getattr(a, name)), np.asarray(getattr(b, name)), rtol=1e-9,
+                                       atol=1e-12)
+        np.testing.assert_array_equal(np.asarray(a.archive.valid), np.asarray(b.archive.valid))
+    assert history["hypervolume"].shape == (4,)
+    # without the boundary pass the state differs, so the comparison above sees the pass
+    plain = one_pass(state, toy, lower, upper, options, config, 2)
+    for t in range(4):
+        plain, _ = optim.run(plain, toy, lower, upper, generations=1, options=options)
+    assert np.max(np.abs(np.asarray(plain.x) - np.asarray(whole.x))) > 1e-6
+    np.testing.assert_array_equal(np.asarray(boundary_subproblems(state.weights)), [P - 1, 0])
+
+
+def test_refinement_cost_counts_the_passes():
+    config = HybridConfig(refine_every=3, refine_steps=4, extreme_steps=7)
+
+    def by_hand(start, generations):
+        first = [t for t in range(start, start + generations) if t == 0]
+        boundary = [t for t in range(start, start + generations) if t > 0 and t % 3 == 0]
+        return 10 * len(first) + 2 * len(boundary), 40 * len(first) + 14 * len(boundary)
+
+    for start, generations in [(0, 0), (0, 1), (0, 3), (0, 4), (0, 10), (1, 2), (2, 5), (3, 1), (4, 2), (5, 9)]:
+        assert refinement_cost(10, 2, start, generations, config) == by_hand(start, generations)
+
+
+# ------------------------------------------------------------------ the arm
+
+
+def arm_method(robot, **switches):
+    """The incremental encoding (hybrid's) on the thesis scene, N = 2, K = 2."""
+    return methods.prepare(robot, get_scene(robot, "thesis"), "incremental", n_waypoints=2,
+                           problem_config=problem.ProblemConfig(samples_per_segment=2, **switches))
+
+
+def straight_lines(method):
+    return jnp.stack([methods.seed_vector(method, "straight", 4.0), methods.seed_vector(method, "straight", 6.0)])
+
+
+@pytest.mark.parametrize("constraint", ["augmented_lagrangian", pytest.param("penalty", marks=pytest.mark.slow)])
+def test_refine_reduces_the_violation_of_a_colliding_path(robot64, constraint):
+    """The thesis scene's straight line passes through an obstacle."""
+    method = arm_method(robot64)
+    x = straight_lines(method)
+    _, cv0 = method.evaluate(x)
+    assert np.all(np.asarray(cv0) > 0.1)
+    out = ur5jax.refine(method.evaluate, x, method.encoding.lower, method.encoding.upper,
+                        weights=jnp.array([[0.5, 0.5], [0.0, 1.0]]), steps=25, step_size=0.05, constraint=constraint)
+    assert np.all(np.asarray(out.cv) < 0.75 * np.asarray(cv0)) and np.all(np.asarray(out.improved))
+    np.testing.assert_allclose(np.asarray(method.evaluate(out.x)[1]), np.asarray(out.cv), rtol=1e-9)
+
+
+@pytest.mark.slow
+def test_refine_reduces_the_energy_of_a_feasible_path(robot64):
+    """Collision off, the straight line is feasible; refining for energy alone lowers it."""
+    method = arm_method(robot64, collision=False)
+    x = straight_lines(method)
+    f0, cv0 = method.evaluate(x)
+    assert np.all(np.asarray(cv0) == 0)
+    out = ur5jax.refine(method.evaluate, x, method.encoding.lower, method.encoding.upper, weights=[0.0, 1.0],
+                        steps=20, step_size=0.05)
+    assert np.all(np.asarray(out.cv) == 0)
+    assert np.all(np.asarray(out.f[:, 1]) < 0.995 * np.asarray(f0[:, 1])), (np.asarray(f0), np.asarray(out.f))

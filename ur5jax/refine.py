@@ -1,0 +1,375 @@
+"""Gradient refinement of decision vectors on their own scalarised objectives; the hybrid loop.
+
+The path evaluator is differentiable (problem.py), which no evolutionary library of the
+thesis's field uses.  A refinement pass takes solutions x_i, each with the weight vector
+w_i of its MOEA/D subproblem, and makes S projected Adam steps (Kingma & Ba 2015, optax)
+on
+
+    L_i(x) = g(f(x) | w_i, z**, s) + c(cv(x)),
+
+g the decomposition of the subproblem (Zhang & Li 2007 eqs. 1-4, `moead.scalarise`) with
+MOEA/D's normalisation s = nadir - ideal, and z** = z* - 0.1 s the utopian point of the
+Tchebycheff method (Miettinen 1999, "Nonlinear multiobjective optimization", section 3.4:
+the weighted Tchebycheff problem measured from z** = z* - eps, so that a point may pass
+the ideal z* without the |.| turning it back).  The constraint term c is one of
+
+    "augmented_lagrangian"  lambda cv + (rho / 2) cv^2, lambda <- lambda + rho cv after
+                            every step (the method of multipliers, Hestenes 1969, Powell
+                            1969; Nocedal & Wright 2006 eq. 17.39 with the single equality
+                            cv(x) = 0, one gradient step per multiplier update), lambda = 0
+                            at the start of a pass;
+    "penalty"               mu_s cv with mu_s = rho 2^s at step s (an increasing exact l1
+                            penalty, Nocedal & Wright 2006 section 17.2: feasible once mu
+                            exceeds the multiplier),
+
+rho = `penalty`.  Steps are taken from the best point of the pass so far under CDP on
+(g, cv) (Deb 2000), with a step scale per row that halves when a step lands on a worse
+point and doubles (up to 1) when it does not: a backtracking line search along Adam's
+direction (Armijo 1966, with CDP as the merit), so that a feasible start near a
+constraint boundary is not thrown out of the feasible set by every step.  After each
+step x is clipped to the bounds (projected gradient).
+
+Of x_i and the S points a pass visited, the subproblem keeps the best under the same CDP
+comparison as MOEA/D's replacement (Deb 2000 on g(. | w_i); at the run's epsilon
+level, `cdp.epsilon_level`, when one is set), so a pass never makes a subproblem worse;
+every visited point is offered to the archive.  One pass over k solutions costs k S value-and-gradient
+evaluations and k plain ones (its last point).
+
+`refine` is the library entry point (given paths, given weights).  `run` is the hybrid
+method's loop, MOEA/D generations (ur5jax.optim) with two kinds of pass:
+- before generation 0, every subproblem, `refine_steps` steps: the seeded first
+  population made feasible and moved towards its subproblems;
+- before every generation t > 0 with t % refine_every == 0, the m boundary subproblems
+  (weight 1 on one objective: the fastest and the least-energy path), `extreme_steps`
+  steps.  Their neighbourhoods are one-sided and their optima lie on the constraint
+  boundary (the fastest path at the torque and speed limits), where variation alone
+  converges slowly; they also fix the front's ends.  benchmarks/methods.py measures both
+  kinds of pass by leaving each out.
+Nothing here knows about robots: `evaluate` is any differentiable population evaluator
+x (P, n) -> (f (P, m), cv (P,)).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import optax
+from jax import Array
+
+from ur5jax import compiler, optim
+from ur5jax.optim import cdp, moead
+from ur5jax.optim.common import Evaluate, as_bounds, evaluate_population, join_problem, split_problem
+
+CONSTRAINT_TREATMENTS = ("augmented_lagrangian", "penalty")
+UTOPIA_MARGIN = 0.1  # z** = z* - UTOPIA_MARGIN * scale (Miettinen 1999, section 3.4)
+PENALTY_GROWTH = 2.0  # mu_s = rho * PENALTY_GROWTH ** s of the "penalty" treatment
+
+
+def _count(name: str, value, low: int) -> None:
+    if isinstance(value, bool) or not isinstance(value, int) or value < low:
+        raise ValueError(f"{name} must be an integer >= {low}, got {value!r}")
+
+
+@dataclasses.dataclass(frozen=True)
+class HybridConfig:
+    """Settings of the gradient refinement (static under jit: hashable).
+
+    refine_steps: S, Adam steps of the first pass (every subproblem, before generation 0).
+    refine_every: a pass on the boundary subproblems before every generation t > 0 with
+    t % refine_every == 0.  extreme_steps: Adam steps of such a pass.  step_size: Adam's
+    learning rate in the units of x (rad for waypoints and increments, s for intervals).
+    constraint: one of CONSTRAINT_TREATMENTS.  penalty: rho, the weight of the violation
+    (cv is O(1) for a clear violation, g spans about 1 across the front).
+    step_size 0.05 rather than 0.02: thesis scene, preset quick, 500 generations' worth of
+    evaluations, 3 seeds, median hypervolume 4339 [4289, 4365] against 4289 [4269, 4315]
+    (overlapping spreads: a small gain at most); at step 0.02, refine_every 10 or
+    extreme_steps 80 in place of 20 and 40 moved it by less than the spread (4299, 4261).
+    """
+
+    refine_every: int = 20
+    refine_steps: int = 5
+    extreme_steps: int = 40
+    step_size: float = 0.05
+    constraint: str = "augmented_lagrangian"
+    penalty: float = 10.0
+
+    def __post_init__(self):
+        _count("refine_every", self.refine_every, 1)
+        _count("refine_steps", self.refine_steps, 1)
+        _count("extreme_steps", self.extreme_steps, 1)
+        for name in ("step_size", "penalty"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0 < value < math.inf:
+                raise ValueError(f"{name} must be a positive finite number, got {value!r}")
+        if self.constraint not in CONSTRAINT_TREATMENTS:
+            raise ValueError(f"constraint must be one of {', '.join(CONSTRAINT_TREATMENTS)}, got {self.constraint!r}")
+
+
+class Iterates(NamedTuple):
+    """The points one pass visited after its start: x (S, k, n), f (S, k, m), cv (S, k)
+    (cv = inf where the evaluation gave NaN)."""
+
+    x: Array
+    f: Array
+    cv: Array
+
+
+class Refined(NamedTuple):
+    """What `refine` returns: x (P, n), f (P, m), cv (P,) of the kept points, and
+    improved (P,) bool, where a visited point replaced the given one."""
+
+    x: Array
+    f: Array
+    cv: Array
+    improved: Array
+
+
+def descend(evaluate: Evaluate, x: Array, lower: Array, upper: Array, weights: Array, reference: Array,
+            scale: Array, config: HybridConfig, steps: int, *, decomposition: str = "tchebycheff",
+            theta=5.0) -> Iterates:
+    """`steps` projected Adam steps with backtracking on every row's L_i (module
+    docstring), all rows at once.
+
+    Args:
+      evaluate: x (k, n) -> (f (k, m), cv (k,)), differentiable.
+      x: (k, n) starting points.
+      lower, upper: (n,) bounds.
+      weights: (k, m) weight vector of each row.
+      reference: (m,) the point g is measured from (z**).
+      scale: (m,) positive normalisation.
+      config: step size, constraint treatment, rho.
+      steps: S (static).
+      decomposition, theta: as `moead.scalarise`.
+
+    Returns:
+      Iterates of the S points evaluated after x itself (the last one by a plain evaluation).
+    """
+    augmented = config.constraint == "augmented_lagrangian"
+    adam = optax.adam(config.step_size)
+
+    def loss(x, multiplier, rho):
+        f, cv = evaluate_population(evaluate, x)                                # (k, m), (k,)
+        g = moead.scalarise(f, weights, reference, scale, decomposition, theta)  # (k,)
+        per_row = g + multiplier * cv + 0.5 * rho * cv**2 if augmented else g + rho * cv
+        usable = jnp.isfinite(per_row)                                          # (k,) bool
+        return jnp.sum(jnp.where(usable, per_row, 0.0)), (f, cv, g, usable)
+
+    def step(carry, s):
+        x, adam_state, multiplier, best_x, best_g, best_cv, eta = carry
+        rho = config.penalty if augmented else config.penalty * PENALTY_GROWTH**s
+        (_, (f, cv, g, usable)), grad = jax.value_and_grad(loss, has_aux=True)(x, multiplier, rho)
+        grad = jnp.where(usable[:, None] & jnp.isfinite(grad), grad, 0.0)      # (k, n)
+        updates, adam_state = adam.update(grad, adam_state)
+        accept = ~cdp.cdp_better(best_g, best_cv, g, cv)                        # (k,) x no worse than the best
+        best_x = jnp.where(accept[:, None], x, best_x)
+        best_g = jnp.where(accept, g, best_g)
+        best_cv = jnp.where(accept, cv, best_cv)
+        eta = jnp.where(accept, jnp.minimum(1.0, 2.0 * eta), 0.5 * eta)          # (k,) step scale
+        if augmented:
+            multiplier = multiplier + config.penalty * jnp.where(usable, cv, 0.0)  # (17.39)
+        x_next = jnp.clip(best_x + eta[:, None] * updates, lower, upper)
+        return (x_next, adam_state, multiplier, best_x, best_g, best_cv, eta), (x, f, cv)
+
+    rows = x.shape[0]
+    never = jnp.full((rows,), jnp.inf, x.dtype)  # the first point is always accepted
+    start = (x, adam.init(x), jnp.zeros(rows, x.dtype), x, never, never, jnp.ones(rows, x.dtype))
+    (x_last, *_), (xs, fs, cvs) = jax.lax.scan(step, start, jnp.arange(steps, dtype=x.dtype))
+    f_last, cv_last = evaluate_population(evaluate, x_last)
+    return Iterates(
+        x=jnp.concatenate([xs[1:], x_last[None]]),
+        f=jnp.concatenate([fs[1:], f_last[None]]),
+        cv=jnp.concatenate([cvs[1:], cv_last[None]]),
+    )
+
+
+def best_of(g_current: Array, cv_current: Array, g_iterates: Array, cv_iterates: Array) -> Array:
+    """(k,) int32: 0 where the current solution stays, s in 1..S where iterate s - 1 is
+    strictly better under CDP (Deb 2000: feasible first, then g; else smaller cv); ties
+    keep the current one.
+
+    Args:
+      g_current, cv_current: (k,).  g_iterates, cv_iterates: (S, k).
+    """
+    g = jnp.concatenate([g_current[None], g_iterates])                          # (S + 1, k)
+    cv = jnp.concatenate([cv_current[None], cv_iterates])
+    index, _ = cdp.cdp_best_index(g, cv, jnp.ones(g.shape, bool), axis=0)
+    return index
+
+
+def _take(current: Array, iterates: Array, index: Array) -> Array:
+    """Row i of `current` (index 0) or of iterates[index - 1]; current (k, ...), iterates (S, k, ...)."""
+    stacked = jnp.concatenate([current[None], iterates])                        # (S + 1, k, ...)
+    return stacked[index, jnp.arange(current.shape[0])]
+
+
+def _finite_min(f: Array) -> Array:
+    """(m,) smallest finite value per objective over all leading axes."""
+    f = f.reshape(-1, f.shape[-1])
+    return jnp.min(jnp.where(jnp.isfinite(f), f, jnp.inf), axis=0)
+
+
+def _positive(scale: Array) -> Array:
+    """A normalisation with non-positive or non-finite entries replaced by 1, as MOEA/D's."""
+    return jnp.where(jnp.isfinite(scale) & (scale > 0), scale, 1.0)
+
+
+@compiler.jit(static_argnames=("static", "config", "decomposition"))
+def _refine(arrays, static, x, lower, upper, weights, ideal, scale, config, decomposition, theta):
+    evaluate = join_problem(arrays, static)
+    f, cv = evaluate_population(evaluate, x)
+    weights = jnp.full_like(f, 1.0 / f.shape[1]) if weights is None else jnp.broadcast_to(weights, f.shape)
+    ideal = _finite_min(f) if ideal is None else ideal
+    if scale is None:
+        scale = jnp.max(jnp.where(jnp.isfinite(f), f, -jnp.inf), axis=0) - ideal
+    scale = _positive(scale)
+    visited = descend(evaluate, x, lower, upper, weights, ideal - UTOPIA_MARGIN * scale, scale, config,
+                      config.refine_steps, decomposition=decomposition, theta=theta)
+    ideal = jnp.minimum(ideal, _finite_min(visited.f))
+
+    def g(f):
+        return moead.scalarise(f, weights, ideal, scale, decomposition, theta)
+
+    index = best_of(g(f), cv, g(visited.f), visited.cv)
+    return Refined(_take(x, visited.x, index), _take(f, visited.f, index), _take(cv, visited.cv, index), index > 0)
+
+
+def refine(evaluate: Evaluate, x, lower, upper, *, weights=None, ideal=None, scale=None,
+           decomposition: str = "tchebycheff", theta: float = 5.0, steps: int = 5, step_size: float = 0.02,
+           constraint: str = "augmented_lagrangian", penalty: float = 10.0) -> Refined:
+    """Refine given decision vectors (e.g. encoded paths) by gradient steps through `evaluate`.
+
+    Each row x_i descends its own L_i (module docstring) and keeps, of itself and the
+    points visited, the best under CDP on g(. | w_i) measured from the ideal point (the
+    given or derived one, lowered to the best value visited): never worse than given.
+
+    Args:
+      evaluate: x (P, n) -> (f (P, m), cv (P,)), differentiable (problem.make_evaluator).
+      x: (P, n) decision vectors, or (n,) for one.
+      lower, upper: (n,) bounds.
+      weights: (m,) or (P, m) weight vectors; None = equal weights 1/m.
+      ideal: (m,) ideal point z*; None = the best value per objective among the rows.
+      scale: (m,) normalisation; None = the rows' worst minus ideal (1 where that is 0).
+      decomposition, theta: "tchebycheff" (default), "weighted_sum" or "pbi"; PBI's theta.
+      steps: S Adam steps.  step_size, constraint, penalty: see HybridConfig.
+
+    Returns:
+      Refined(x, f, cv, improved), with the shapes of x (one row: x (n,), f (m,), cv ()).
+
+    Raises:
+      ValueError: a setting out of range (HybridConfig's checks).
+    """
+    config = HybridConfig(refine_steps=steps, step_size=step_size, constraint=constraint, penalty=penalty)
+    if decomposition not in moead.DECOMPOSITIONS:
+        raise ValueError(f"decomposition must be one of {moead.DECOMPOSITIONS}, got {decomposition!r}")
+    lower, upper = as_bounds(lower, upper)
+    x = jnp.asarray(x, lower.dtype)
+    single = x.ndim == 1
+
+    def given(value):
+        return None if value is None else jnp.asarray(value, lower.dtype)
+
+    arrays, static = split_problem(evaluate)
+    out = _refine(arrays, static, x[None] if single else x, lower, upper, given(weights), given(ideal), given(scale),
+                  config, decomposition, theta)
+    return Refined(*(leaf[0] for leaf in out)) if single else out
+
+
+def boundary_subproblems(weights: Array) -> Array:
+    """(m,) int32: for each objective, the subproblem that weighs it most (weight 1 on
+    a simplex lattice: the fastest and the least-energy path for the arm)."""
+    return jnp.argmax(weights, axis=0).astype(jnp.int32)
+
+
+def refine_state(state: moead.MOEADState, evaluate: Evaluate, lower: Array, upper: Array,
+                 options: moead.MOEADOptions, config: HybridConfig, steps: int, rows=None) -> moead.MOEADState:
+    """One refinement pass of `steps` steps over the subproblems `rows` ((k,) int32,
+    distinct; None = all) of a MOEA/D state.
+
+    Normalises as MOEA/D's step does (ideal and `moead.nadir`, or none), descends from
+    z** (module docstring), updates the ideal with every visited point (Zhang & Li 2007
+    step 2.3), keeps per subproblem the best of its solution and its iterates under the
+    replacement's comparison (CDP at the epsilon level of the state's generation), and
+    offers every visited point to the archive.  k (S + 1) evaluations, k S of them with
+    gradients.
+    """
+    rows = jnp.arange(state.x.shape[0]) if rows is None else rows
+    x, f, cv, weights = state.x[rows], state.f[rows], state.cv[rows], state.weights[rows]
+
+    def normalisation(ideal):
+        return _positive(moead.nadir(state) - ideal) if options.normalise else jnp.ones_like(ideal)
+
+    scale = normalisation(state.ideal)
+    visited = descend(evaluate, x, lower, upper, weights, state.ideal - UTOPIA_MARGIN * scale, scale, config, steps,
+                      decomposition=options.decomposition, theta=options.theta)
+    ideal = jnp.minimum(state.ideal, _finite_min(visited.f))
+    scale = normalisation(ideal)
+
+    def g(f):
+        return moead.scalarise(f, weights, ideal, scale, options.decomposition, options.theta)
+
+    epsilon = cdp.epsilon_schedule(state.epsilon_0, state.generation, options.epsilon_generations,
+                                   options.epsilon_exponent)
+    index = best_of(g(f), cdp.epsilon_level(cv, epsilon), g(visited.f), cdp.epsilon_level(visited.cv, epsilon))
+    n, m = x.shape[1], f.shape[1]
+    archive = optim.archive_update(state.archive, visited.x.reshape(-1, n), visited.f.reshape(-1, m),
+                                   visited.cv.reshape(-1))
+    return state._replace(x=state.x.at[rows].set(_take(x, visited.x, index)),
+                          f=state.f.at[rows].set(_take(f, visited.f, index)),
+                          cv=state.cv.at[rows].set(_take(cv, visited.cv, index)), ideal=ideal, archive=archive)
+
+
+def run(state: moead.MOEADState, start, evaluate: Evaluate, lower, upper, *, generations: int,
+        options: moead.MOEADOptions, config: HybridConfig):
+    """`generations` MOEA/D generations t = start, start + 1, ... with the passes of the
+    module docstring: all subproblems before t = 0, the boundary ones before every t > 0
+    with t % refine_every == 0.
+
+    `start` is the number of generations the state has done, passed apart from
+    state.generation so that under a vmap over runs (the sweep's seeds) it stays one
+    number and a pass is a real branch, not a select that would run it every
+    generation.  k1 + k2 generations in two calls equal k1 + k2 in one.  The problem is
+    split into traced arrays and a static rest (`optim.common.split_problem`), so
+    evaluators of equal-shape scenes share one compiled loop.
+
+    Returns:
+      (state, history) as `optim.run`.
+    """
+    arrays, static = split_problem(evaluate)
+    return _run(state, start, arrays, static, lower, upper, generations, options, config)
+
+
+@compiler.jit(static_argnames=("static", "generations", "config"))
+def _run(state, start, arrays, static, lower, upper, generations, options, config):
+    evaluate = join_problem(arrays, static)
+    lower, upper = as_bounds(lower, upper)
+
+    def first_pass(state):
+        return refine_state(state, evaluate, lower, upper, options, config, config.refine_steps)
+
+    def boundary_pass(state):
+        return refine_state(state, evaluate, lower, upper, options, config, config.extreme_steps,
+                            boundary_subproblems(state.weights))
+
+    def one_generation(state, t):
+        state = jax.lax.cond(t == 0, first_pass, lambda s: s, state)
+        state = jax.lax.cond((t > 0) & (t % config.refine_every == 0), boundary_pass, lambda s: s, state)
+        state, history = optim.run(state, evaluate, lower, upper, generations=1, options=options)
+        return state, {key: value[0] for key, value in history.items()}
+
+    return jax.lax.scan(one_generation, state, jnp.asarray(start, jnp.int32) + jnp.arange(generations))
+
+
+def refinement_cost(population: int, objectives: int, start: int, generations: int,
+                    config: HybridConfig) -> tuple[int, int]:
+    """(plain evaluations, value-and-gradient evaluations), in rows, that `run`'s passes
+    spend in generations start .. start + generations - 1: P (S + 1) for the first pass,
+    m (extreme_steps + 1) for each boundary pass."""
+    first = int(start == 0 < generations)
+    boundary = len(range(max(start, 1) + (-max(start, 1)) % config.refine_every, start + generations,
+                         config.refine_every))
+    plain = population * first + objectives * boundary
+    return plain, population * config.refine_steps * first + objectives * config.extreme_steps * boundary
