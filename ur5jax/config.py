@@ -17,6 +17,7 @@ from pathlib import Path
 
 from ur5jax.hrrt import HRRTConfig
 from ur5jax.problem import ProblemConfig
+from ur5jax.refine import HybridConfig
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -24,6 +25,9 @@ else:  # pragma: no cover
     import tomli as tomllib
 
 METHODS = ("direct", "incremental", "two_layer")
+"""The thesis's three methods (chapter 6): the default of a sweep, what experiments/ reproduce."""
+ALL_METHODS = METHODS + ("hybrid",)
+"""Every method a sweep accepts: the thesis's three and hybrid (ur5jax.refine)."""
 ALGORITHM_NAMES = ("moead", "nsga2", "pso")
 INITIALISATIONS = ("uniform", "straight", "hrrt")
 
@@ -36,7 +40,9 @@ class ConfigError(ValueError):
 class SweepConfig:
     """Everything one sweep needs; a grid of methods x scenes x seeds.
 
-    methods: thesis methods (direct, incremental, two_layer).  scenes: shipped scene
+    methods: any of ALL_METHODS; default the thesis's three (METHODS), hybrid on request
+    (`--methods hybrid`: its refinement costs gradient steps, and experiments/ reproduce
+    the thesis's three).  scenes: shipped scene
     names, TOML paths or "random:SEED".  algorithm and `options` (the optimiser's options
     by name, e.g. {"decomposition": "pbi", "update": "batched"}).  n_waypoints N,
     dq_max (rad), h_min / h_max (s) as in SPEC.md section 5.  initialisation: "uniform"
@@ -48,7 +54,9 @@ class SweepConfig:
     straight-line seed path (the same for all methods of a scene).  planner: the HRRT of
     two_layer (and of initialisation "hrrt"), planner_trees trees grown at once
     (hrrt.HRRTConfig: RRT-Connect by default, the batch stopped once `enough` trees
-    reached the goal; `planner.enough none` runs every tree to its end).
+    reached the goal; `planner.enough none` runs every tree to its end).  hybrid: its
+    gradient refinement (ur5jax.refine.HybridConfig); its first population takes every
+    path of planner_trees trees per seed, each grown to its end.
     """
 
     preset: str = "quick"
@@ -72,6 +80,7 @@ class SweepConfig:
     problem: ProblemConfig = ProblemConfig()
     planner: HRRTConfig = HRRTConfig()
     planner_trees: int = 64
+    hybrid: HybridConfig = HybridConfig()
 
     def to_dict(self) -> dict:
         return _to_plain(self)
@@ -299,10 +308,12 @@ def validate(config: SweepConfig) -> None:
     if not config.methods:
         raise ConfigError("methods must name at least one method")
     for m in config.methods:
-        if m not in METHODS:
-            raise ConfigError(f"unknown method {m!r}; choose from {', '.join(METHODS)}")
+        if m not in ALL_METHODS:
+            raise ConfigError(f"unknown method {m!r}; choose from {', '.join(ALL_METHODS)}")
     if len(set(config.methods)) != len(config.methods):
         raise ConfigError("methods lists a method twice")
+    if "hybrid" in config.methods and config.algorithm != "moead":
+        raise ConfigError(f"hybrid refines MOEA/D's subproblems; it needs algorithm moead, got {config.algorithm!r}")
     if not config.scenes:
         raise ConfigError("scenes must name at least one scene")
     if not config.seeds:

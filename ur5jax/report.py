@@ -21,7 +21,7 @@ from ur5jax import results
 from ur5jax.scene import link_capsules
 from ur5jax.thesis import THESIS_SECONDS
 
-COLOURS = {"direct": "tab:blue", "incremental": "tab:green", "two_layer": "tab:red"}
+COLOURS = {"direct": "tab:blue", "incremental": "tab:green", "two_layer": "tab:red", "hybrid": "tab:purple"}
 BESIDE = dict(fontsize=8, loc="upper left", bbox_to_anchor=(1.02, 1.0), borderaxespad=0.0)  # a legend right of its axes
 
 
@@ -225,7 +225,8 @@ def write_all(out: Path, config, runs, prep) -> None:
     lines += [
         "",
         "Wall and compile times are per (method, scene) group: its seeds run as one batch; wall time "
-        "includes compilation, and two_layer's HRRT planning (HRRT s) comes on top of it.",
+        "includes compilation, and two_layer's HRRT planning (HRRT s) comes on top of it; hybrid's "
+        "trees (HRRT s) are inside its wall time.",
         "",
     ]
     if prep.plans:

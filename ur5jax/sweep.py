@@ -45,6 +45,7 @@ from ur5jax import methods as methods_lib
 from ur5jax import compiler, encodings, optim, problem, results
 from ur5jax.hrrt import HRRTError, plan as hrrt_plan
 from ur5jax.metrics import hypervolume
+from ur5jax.refine import refinement_cost
 from ur5jax.robot import RobotError, load_robot
 from ur5jax.scene import SceneError, get_scene
 
@@ -319,17 +320,30 @@ def _barrier(name: str) -> None:
 
 
 def reference_point(prep: Prepared, scene_name: str) -> np.ndarray:
-    """(time s, energy J) of the hypervolume: configured, or 2 x the duration and 3 x the
-    energy of the scene's straight-line seed path, the same for every method of a scene."""
+    """(time s, energy J) of the hypervolume: configured, or `scene_reference_point`, the
+    same for every method of a scene."""
     cfg = prep.config
     if cfg.reference_point:
         return np.asarray(cfg.reference_point, float)
-    scene = prep.scenes[scene_name]
-    enc = methods_lib.make_encoding("direct", scene, prep.robot, n_waypoints=cfg.n_waypoints, dq_max=cfg.dq_max,
+    return scene_reference_point(prep.robot, prep.scenes[scene_name], cfg)
+
+
+def scene_reference_point(robot, scene, cfg: config_lib.SweepConfig) -> np.ndarray:
+    """(time s, energy J): 2 x the duration and 3 x the energy of the scene's straight-line
+    seed path (benchmarks.methods uses it too)."""
+    enc = methods_lib.make_encoding("direct", scene, robot, n_waypoints=cfg.n_waypoints, dq_max=cfg.dq_max,
                                     h_min=cfg.h_min, h_max=cfg.h_max)
     straight = encodings.initial_guess(enc, cfg.init_duration)
-    f = np.asarray(problem.score(prep.robot, scene, enc, cfg.problem, straight).objectives)
+    f = np.asarray(problem.score(robot, scene, enc, cfg.problem, straight).objectives)
     return np.array([2.0 * f[0], 3.0 * f[1]])
+
+
+def hybrid_trees(robot, scene, cfg: config_lib.SweepConfig) -> tuple[jax.Array, jax.Array]:
+    """hybrid's HRRT paths for every seed: (waypoints (S, T, N, 6), found (S,)), T =
+    planner_trees trees grown from jax.random.key(seed) (methods.tree_paths)."""
+    per_seed = [methods_lib.tree_paths(robot, scene, jax.random.key(seed), cfg.planner_trees, cfg.planner,
+                                       cfg.n_waypoints) for seed in cfg.seeds]
+    return tuple(jnp.stack(parts) for parts in zip(*per_seed))
 
 
 def run_group(prep: Prepared, method_name: str, scene_name: str, progress) -> list[dict]:
@@ -359,12 +373,18 @@ def run_group(prep: Prepared, method_name: str, scene_name: str, progress) -> li
     keys = jax.vmap(jax.random.PRNGKey)(seeds)
     init_keys = jax.vmap(lambda k: jax.random.split(k)[0])(keys)
     run_keys = jax.vmap(lambda k: jax.random.split(k)[1])(keys)
+    planner_s = prep.plan_seconds.get(scene_name, 0.0) if method_name == "two_layer" else 0.0
+    trees = None
+    if method_name == "hybrid":  # its trees are part of its wall time, and reported apart too
+        t0 = time.perf_counter()
+        trees = jax.block_until_ready(hybrid_trees(prep.robot, scene, cfg))
+        planner_s = time.perf_counter() - t0
     x0 = jax.vmap(
-        lambda k: methods_lib.initial_population(
-            method, k, cfg.population, initialisation=cfg.initialisation, noise=cfg.init_noise,
-            duration=cfg.init_duration,
+        lambda k, t: methods_lib.initial_population(
+            method, k, cfg.population, initialisation=methods_lib.SEEDING.get(method_name, cfg.initialisation),
+            noise=cfg.init_noise, duration=cfg.init_duration, trees=t,
         )
-    )(init_keys)
+    )(init_keys, trees)
     problem_args = (method.evaluate, lower, upper, options)
     (x0, run_keys), problem_args, n_devices = _shard((x0, run_keys), len(cfg.seeds), problem_args)
 
@@ -397,12 +417,13 @@ def run_group(prep: Prepared, method_name: str, scene_name: str, progress) -> li
         k = min(cfg.chunk, total - done)
         if k not in compiled_chunks:
             chunk_fn = compiler.jit(jax.vmap(
-                lambda s, evaluate, lo, up, opt, k=k: optim.run(s, evaluate, lo, up, generations=k, options=opt),
-                in_axes=(0, None, None, None, None)), **placement)
+                lambda s, t, evaluate, lo, up, opt, k=k: methods_lib.run_chunk(
+                    method_name, s, t, evaluate, lo, up, generations=k, options=opt, hybrid=cfg.hybrid),
+                in_axes=(0, None, None, None, None, None)), **placement)
             t0 = time.perf_counter()
-            compiled_chunks[k] = chunk_fn.lower(state, *problem_args).compile()
+            compiled_chunks[k] = chunk_fn.lower(state, jnp.int32(done), *problem_args).compile()
             compile_s += time.perf_counter() - t0
-        state, hist = compiled_chunks[k](state, *problem_args)
+        state, hist = compiled_chunks[k](state, jnp.int32(done), *problem_args)
         hist = _to_host(hist)
         for key in history:
             history[key][:, done : done + k] = hist[key]
@@ -421,6 +442,8 @@ def run_group(prep: Prepared, method_name: str, scene_name: str, progress) -> li
         one = jax.tree_util.tree_map(lambda a: a[i], state)
         res = optim.make_result(one, {k: v[i] for k, v in history.items()}, options)
         front = res.front
+        refined, gradients = refinement_cost(cfg.population, 2, 0, cfg.generations, cfg.hybrid) \
+            if method_name == "hybrid" else (0, 0)
         runs.append({
             "method": method_name,
             "scene": scene_name,
@@ -429,10 +452,11 @@ def run_group(prep: Prepared, method_name: str, scene_name: str, progress) -> li
             "update": res.update,
             "population": cfg.population,
             "generations": cfg.generations,
-            "evaluations": res.evaluations,
+            "evaluations": res.evaluations + refined,
+            "gradient_evaluations": gradients,
             "wall_s": wall_s,
             "compile_s": compile_s,
-            "planner_s": prep.plan_seconds.get(scene_name, 0.0) if method_name == "two_layer" else 0.0,
+            "planner_s": planner_s,
             "batched_seeds": n_seeds,
             "devices": n_devices,
             "hypervolume": float(hypervolume(front, ref)) if len(front) else 0.0,
