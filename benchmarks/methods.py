@@ -1,0 +1,386 @@
+"""The four methods and hybrid's ablations on the shipped scenes, at equal evaluations and at equal wall time.
+
+direct, incremental, two_layer (thesis chapter 6) and hybrid (ur5jax.refine), and hybrid
+with one component changed at a time:
+- "hybrid -refine": the trees' first population, plain MOEA/D (no gradient refinement);
+- "hybrid -boundary passes": the first pass over all subproblems only, none on the
+  boundary subproblems later;
+- "hybrid -trees (straight)": refinement from the straight line plus noise (no HRRT);
+- "hybrid -incremental (direct)": all of hybrid on the direct encoding, where the tree
+  paths enter exactly (the incremental one clips their steps to dq_max).
+Every variant runs the scene's seeds as one vmapped batch (as the sweep does), with the
+sweep's settings of the chosen preset; all variants of a scene share one reference point
+(the sweep's: 2 x the time and 3 x the energy of the straight-line path).
+
+Two budgets:
+- equal evaluations: each thesis method runs G generations, P (1 + G) path evaluations.
+  One refinement step evaluates its rows with their gradient, which costs r times an
+  evaluation; r is measured here on each scene (one jitted value-and-gradient of the
+  seeded population beside one evaluation of it, timed in turns, fastest of 9, same
+  process).  A pass of S steps over k rows therefore counts k (S r + 1) evaluations
+  (refine.refinement_cost), and a hybrid variant runs the largest number of generations
+  (a multiple of 10) whose evaluations and passes fit into P (1 + G).  HRRT planning
+  counts no path evaluations, for two_layer as for hybrid.
+- equal wall time: W = direct's wall time for G generations; every variant then runs
+  chunks of 10 generations while the clock says the next one fits into W (the slowest
+  chunk so far as its estimate), its set-up included (HRRT planning as the sweep does it: two_layer's plan once per
+  scene, hybrid's trees for every seed, each timed apart); the wall column says what it
+  took.  Compilation is not counted (printed apart).
+MOEA/D runs with its defaults (CDP, Tchebycheff, sequential replacement) in every variant.
+
+Printed per scene and budget: generations, path evaluations (gradient steps as r
+evaluations), wall s, median hypervolume [min, max] over the seeds, the median of the
+fastest feasible path's time and of the least energy, how many seeds found a feasible
+path and the smallest feasible share of a final population; then the issue's targets,
+and a figure of the four methods' fronts per scene (median-hypervolume seed, equal
+evaluations).
+
+    python -m benchmarks.methods [--full] [--scenes thesis,shelf,narrow_gap] [--seeds 5]
+                                 [--generations G] [--figure docs/methods_fronts.png] [--json FILE]
+
+The default is the reduced size for a CPU (preset quick: P = 40, N = 8, K = 4; G = 500,
+16 HRRT trees per seed); --full is the thesis size (preset thesis: P = 50, G = 2000,
+N = 27, K = 8, 64 trees) for a GPU.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from benchmarks.common import device_name, print_table
+from ur5jax import compiler, hrrt, methods, optim
+from ur5jax import config as config_lib
+from ur5jax.metrics import hypervolume
+from ur5jax.optim import moead
+from ur5jax.refine import HybridConfig, refinement_cost
+from ur5jax.refine import run as run_hybrid
+from ur5jax.report import COLOURS
+from ur5jax.robot import load_robot
+from ur5jax.scene import get_scene
+from ur5jax.sweep import hybrid_trees, scene_reference_point
+
+
+@dataclasses.dataclass(frozen=True)
+class Variant:
+    """name; method (of methods.METHODS); first population; refinement: "default" (the
+    configuration's), "first" (the first pass only) or None (plain MOEA/D)."""
+
+    name: str
+    method: str
+    initialisation: str
+    refinement: str | None
+
+
+THESIS = [Variant(name, name, "straight", None) for name in config_lib.METHODS]
+HYBRID = Variant("hybrid", "hybrid", "trees", "default")
+ABLATIONS = [
+    Variant("hybrid -refine", "hybrid", "trees", None),
+    Variant("hybrid -boundary passes", "hybrid", "trees", "first"),
+    Variant("hybrid -trees (straight)", "hybrid", "straight", "default"),
+    Variant("hybrid -incremental (direct)", "direct", "trees", "default"),
+]
+VARIANTS = THESIS + [HYBRID] + ABLATIONS
+CHUNK = 10  # generations per compiled call (refine.run places the passes by generation)
+
+
+def gradient_cost_ratio(method: methods.Method, x, repeats: int = 9) -> float:
+    """r: seconds of one value-and-gradient of the population's scalarised loss over
+    seconds of one evaluation of it (x (rows, n)), jitted; the two are timed in turns and
+    the fastest of `repeats` of each kept, so that a change of load on a shared machine
+    meets both alike."""
+    weights = jnp.full((x.shape[0], 2), 0.5, x.dtype)
+
+    def loss(x):
+        f, cv = method.evaluate(x)
+        return jnp.sum(moead.scalarise(f, weights, jnp.zeros(2, x.dtype), jnp.ones(2, x.dtype), "tchebycheff", 5.0)
+                       + cv)
+
+    functions = [compiler.jit(method.evaluate), compiler.jit(jax.value_and_grad(loss))]
+    best = [float("inf")] * 2
+    for fn in functions:
+        jax.block_until_ready(fn(x))
+    for _ in range(repeats):
+        for k, fn in enumerate(functions):
+            start = time.perf_counter()
+            jax.block_until_ready(fn(x))
+            best[k] = min(best[k], time.perf_counter() - start)
+    return best[1] / best[0]
+
+
+class Scene:
+    """Everything one scene's variants share: methods, plan, reference point, keys."""
+
+    def __init__(self, robot, name: str, cfg: config_lib.SweepConfig):
+        self.cfg, self.name = cfg, name
+        scene = get_scene(robot, name)
+        plan_args = dict(n_trees=cfg.planner_trees, seed=cfg.seeds[0], config=cfg.planner, n_waypoints=cfg.n_waypoints)
+        hrrt.plan(robot, scene, **plan_args)  # compiles
+        start = time.perf_counter()
+        self.plan = hrrt.plan(robot, scene, **plan_args)
+        self.plan_s = time.perf_counter() - start
+        self.methods = {
+            m: methods.prepare(robot, scene, m, n_waypoints=cfg.n_waypoints, problem_config=cfg.problem,
+                               dq_max=cfg.dq_max, h_min=cfg.h_min, h_max=cfg.h_max, plan=self.plan)
+            for m in config_lib.ALL_METHODS
+        }
+        jax.block_until_ready(hybrid_trees(robot, scene, cfg))  # compiles
+        start = time.perf_counter()
+        self.trees = jax.block_until_ready(hybrid_trees(robot, scene, cfg))  # (S, T, N, 6), (S,)
+        self.trees_s = time.perf_counter() - start
+        self.reference = scene_reference_point(robot, scene, cfg)
+        keys = jax.vmap(jax.random.PRNGKey)(jnp.asarray(cfg.seeds, jnp.uint32))
+        self.init_keys = jax.vmap(lambda k: jax.random.split(k)[0])(keys)
+        self.run_keys = jax.vmap(lambda k: jax.random.split(k)[1])(keys)
+        self.compile_s = 0.0
+        self.compiled = {}
+
+    def options(self) -> moead.MOEADOptions:
+        """MOEA/D's defaults with the scene's reference point (the same for every run length)."""
+        return optim.make_options("moead", reference_point=tuple(self.reference))
+
+    def compile(self, variant: Variant):
+        """(first population, init, chunk) compiled for the batch of seeds."""
+        if variant.name in self.compiled:
+            return self.compiled[variant.name]
+        cfg, m = self.cfg, self.methods[variant.method]
+        lower, upper = m.encoding.lower, m.encoding.upper
+
+        def first(key, trees):
+            return methods.initial_population(m, key, cfg.population, initialisation=variant.initialisation,
+                                              noise=cfg.init_noise, duration=cfg.init_duration, trees=trees)
+
+        def init(key, x, options):
+            return optim.init(key, m.evaluate, lower, upper, algorithm="moead", population=cfg.population,
+                              options=options, initial_x=x)
+
+        def advance(state, start, options):
+            if variant.refinement:
+                return run_hybrid(state, start, m.evaluate, lower, upper, generations=CHUNK, options=options,
+                                  config=self.refinement(variant))
+            return optim.run(state, m.evaluate, lower, upper, generations=CHUNK, options=options)
+
+        options = self.options()
+        begin = time.perf_counter()
+        first_c = compiler.jit(jax.vmap(first)).lower(self.init_keys, self.trees).compile()
+        x0 = first_c(self.init_keys, self.trees)
+        init_c = compiler.jit(jax.vmap(init, in_axes=(0, 0, None))).lower(self.run_keys, x0, options).compile()
+        state = init_c(self.run_keys, x0, options)
+        chunk_c = compiler.jit(jax.vmap(advance, in_axes=(0, None, None))).lower(state, jnp.int32(0), options).compile()
+        self.compile_s += time.perf_counter() - begin
+        self.compiled[variant.name] = (first_c, init_c, chunk_c)
+        return self.compiled[variant.name]
+
+    def run(self, variant: Variant, generations: int | None = None, seconds: float | None = None) -> dict:
+        """One batch of seeds, timed: set-up (HRRT planning), first population and init, then
+        chunks of CHUNK generations: `generations` of them (a multiple of CHUNK), or, with
+        `seconds`, as many as the clock allows: a chunk starts only while the time spent
+        plus the slowest chunk so far stays within `seconds` (a refinement pass makes its
+        chunk slower, so the slowest one bounds the next)."""
+        first_c, init_c, chunk_c = self.compile(variant)
+        options = self.options()
+        setup = self.setup_s(variant)
+        start = time.perf_counter()
+        state = jax.block_until_ready(init_c(self.run_keys, first_c(self.init_keys, self.trees), options))
+        first_s = time.perf_counter() - start
+        chunk_s, done = [], 0
+        while (done < generations) if seconds is None else \
+                (setup + time.perf_counter() - start + max(chunk_s, default=0.0) <= seconds):
+            begin = time.perf_counter()
+            state, _ = jax.block_until_ready(chunk_c(state, jnp.int32(done), options))
+            chunk_s.append(time.perf_counter() - begin)
+            done += CHUNK
+        wall = setup + time.perf_counter() - start
+        record = self.summarise(variant, jax.device_get(state), done, wall)
+        return {**record, "setup_s": setup, "first_s": first_s, "chunk_s": float(np.mean(chunk_s)) if chunk_s else 0.0}
+
+    def setup_s(self, variant: Variant) -> float:
+        """Seconds of planning a variant's run needs before its first population: two_layer's
+        plan (once per scene), hybrid's trees (every seed's)."""
+        if variant.method == "two_layer":
+            return self.plan_s
+        return self.trees_s if variant.initialisation == "trees" else 0.0
+
+    def refinement(self, variant: Variant) -> HybridConfig | None:
+        """The refinement settings of `variant` (None: no passes)."""
+        if variant.refinement == "first":  # no boundary pass within any run of this benchmark
+            return dataclasses.replace(self.cfg.hybrid, refine_every=10**9)
+        return self.cfg.hybrid if variant.refinement else None
+
+    def cost(self, variant: Variant, generations: int) -> tuple[int, int]:
+        """(plain, value-and-gradient) evaluations of `generations` generations, in rows."""
+        config = self.refinement(variant)
+        plain, gradient = (0, 0) if config is None else refinement_cost(
+            self.cfg.population, 2, 0, generations, config)
+        return self.cfg.population * (1 + generations) + plain, gradient
+
+    def summarise(self, variant: Variant, state, generations: int, wall: float) -> dict:
+        cfg = self.cfg
+        forward, gradient = self.cost(variant, generations)
+        fronts, volumes, fastest, least, feasible_share = [], [], [], [], []
+        for i in range(len(cfg.seeds)):
+            valid = np.asarray(state.archive.valid[i])
+            front = np.asarray(state.archive.f[i])[valid]
+            front = front[np.argsort(front[:, 0])]
+            fronts.append(front.tolist())
+            volumes.append(float(hypervolume(front, self.reference)) if len(front) else 0.0)
+            fastest.append(float(front[:, 0].min()) if len(front) else float("inf"))
+            least.append(float(front[:, 1].min()) if len(front) else float("inf"))
+            feasible_share.append(float(np.mean(np.asarray(state.cv[i]) <= 0)))
+        return dict(variant=variant.name, generations=generations, forward=forward, gradient=gradient,
+                    wall_s=wall, hypervolume=volumes, fastest=fastest, least_energy=least,
+                    feasible_share=feasible_share, fronts=fronts)
+
+
+def equal_evaluations(scene: "Scene", variant: Variant, ratio: float) -> int:
+    """The largest multiple of CHUNK of generations whose plain evaluations plus r times
+    the value-and-gradient ones fit into the thesis methods' P (1 + G)."""
+    def cost(g):
+        plain, gradient = scene.cost(variant, g)
+        return plain + ratio * gradient
+
+    budget, g = scene.cfg.population * (1 + scene.cfg.generations), 0
+    while cost(g + CHUNK) <= budget:
+        g += CHUNK
+    return g
+
+
+def _row(scene: str, budget: str, record: dict, ratio: float) -> list:
+    hv = np.asarray(record["hypervolume"])
+    return [scene, budget, record["variant"], record["generations"],
+            int(record["forward"] + ratio * record["gradient"]), record["wall_s"],
+            f"{np.median(hv):.4g} [{hv.min():.4g}, {hv.max():.4g}]", float(np.median(record["fastest"])),
+            float(np.median(record["least_energy"])), f"{sum(np.isfinite(record['fastest']))}/{hv.size}",
+            f"{100 * min(record['feasible_share']):.0f}%"]
+
+
+def targets(records: dict) -> list[list]:
+    """The issue's targets per scene and budget: hybrid's median hypervolume above each
+    thesis method's, its fastest path no slower than two_layer's, its least energy no
+    higher than incremental's (medians), every seed's final population feasible; and the
+    best ablation's median hypervolume beside hybrid's."""
+    rows = []
+    for (scene, budget), by_variant in records.items():
+        med = {name: {key: float(np.median(r[key])) for key in ("hypervolume", "fastest", "least_energy")}
+               for name, r in by_variant.items()}
+        hybrid = med["hybrid"]
+        best_other = max(med[name]["hypervolume"] for name in config_lib.METHODS)
+        ablation = max((v["hypervolume"], k) for k, v in med.items() if k.startswith("hybrid -"))
+        rows.append([scene, budget,
+                     "yes" if hybrid["hypervolume"] > best_other else f"no ({hybrid['hypervolume']:.4g} vs {best_other:.4g})",
+                     "yes" if hybrid["fastest"] <= med["two_layer"]["fastest"] else
+                     f"no ({hybrid['fastest']:.3g} vs {med['two_layer']['fastest']:.3g})",
+                     "yes" if hybrid["least_energy"] <= med["incremental"]["least_energy"] else
+                     f"no ({hybrid['least_energy']:.4g} vs {med['incremental']['least_energy']:.4g})",
+                     "yes" if min(by_variant["hybrid"]["feasible_share"]) == 1.0 else "no",
+                     f"{ablation[1]}: {ablation[0]:.4g}" + (" (above hybrid)" if ablation[0] > hybrid["hypervolume"] else "")])
+    return rows
+
+
+def plot_fronts(records: dict, scenes: list[str], path: Path) -> None:
+    """One panel per scene: the front of each method's median-hypervolume seed, equal evaluations."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, len(scenes), figsize=(4.6 * len(scenes), 4.0), squeeze=False)
+    for ax, scene in zip(axes[0], scenes):
+        for name in config_lib.ALL_METHODS:
+            record = records[(scene, "equal evaluations")][name]
+            order = np.argsort(record["hypervolume"])
+            median_seed = int(order[len(order) // 2])
+            front = np.asarray(record["fronts"][median_seed])
+            if len(front):
+                ax.plot(front[:, 0], front[:, 1], "o-", ms=3, lw=1.2, color=COLOURS[name],
+                        label=f"{name} (HV {record['hypervolume'][median_seed]:.4g})")
+        ax.set_title(scene)
+        ax.set_xlabel("running time (s)")
+        ax.set_ylabel("energy (J)")
+        ax.set_xscale("log")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.suptitle("Fronts at equal path evaluations (median-hypervolume seed of each method)")
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=130)
+    plt.close(fig)
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--full", action="store_true", help="the thesis size (preset thesis), for a GPU")
+    parser.add_argument("--scenes", default="thesis,shelf,narrow_gap")
+    parser.add_argument("--seeds", type=int, default=5)
+    parser.add_argument("--generations", type=int, help="G (default 500, with --full 2000)")
+    parser.add_argument("--trees", type=int, help="HRRT trees per seed (default 16, with --full 64)")
+    parser.add_argument("--figure", default="docs/methods_fronts.png")
+    parser.add_argument("--json", help="also write every run (fronts included) to this JSON file")
+    args = parser.parse_args(argv)
+    from tqdm import tqdm
+
+    preset = "thesis" if args.full else "quick"
+    generations = args.generations or (2000 if args.full else 500)
+    trees = args.trees or (64 if args.full else 16)
+    cfg = config_lib.build(preset, None, ["--seeds", ",".join(map(str, range(args.seeds))), "--generations",
+                                          str(generations), "--planner_trees", str(trees)])
+    robot = load_robot()
+    scenes = args.scenes.split(",")
+    records, rows, notes = {}, [], []
+    with tqdm(total=len(scenes) * 2 * len(VARIANTS), desc="benchmarks.methods", unit="run") as bar:
+        for name in scenes:
+            scene = Scene(robot, name, cfg)
+            sample = scene.compile(HYBRID)[0](scene.init_keys, scene.trees).reshape(-1, scene.methods["hybrid"].encoding.n_variables)
+            ratio = gradient_cost_ratio(scene.methods["hybrid"], sample)
+            equal_evals, equal_wall = {}, {}
+            for variant in VARIANTS:
+                bar.set_postfix_str(f"{name}: {variant.name}, equal evaluations")
+                equal_evals[variant.name] = scene.run(variant, equal_evaluations(scene, variant, ratio))
+                bar.update(1)
+            budget = equal_evals["direct"]["wall_s"]
+            for variant in VARIANTS:
+                bar.set_postfix_str(f"{name}: {variant.name}, equal wall time")
+                equal_wall[variant.name] = scene.run(variant, seconds=budget)
+                bar.update(1)
+            records[(name, "equal evaluations")] = equal_evals
+            records[(name, "equal wall time")] = equal_wall
+            for budget_name, by_variant in ((f"evaluations", equal_evals), (f"wall {budget:.1f} s", equal_wall)):
+                rows += [_row(name, budget_name, r, ratio) for r in by_variant.values()]
+            notes.append(f"{name}: r = {ratio:.1f} (value-and-gradient / evaluation of {sample.shape[0]} paths), "
+                         f"hybrid {equal_evals['hybrid']['generations']} generations at equal evaluations, "
+                         f"W = {budget:.1f} s, HRRT plan {scene.plan_s:.1f} s (trees {scene.trees_s:.1f} s), "
+                         f"compile {scene.compile_s:.0f} s")
+
+    precision = "float64" if jax.config.jax_enable_x64 else "float32"
+    print_table(f"{len(cfg.seeds)} seeds per scene, preset {preset} (P = {cfg.population}, G = {cfg.generations}, "
+                f"N = {cfg.n_waypoints}, K = {cfg.problem.samples_per_segment}, {trees} HRRT trees), hybrid "
+                f"{cfg.hybrid.refine_steps} steps of {cfg.hybrid.step_size} on all subproblems first, "
+                f"{cfg.hybrid.extreme_steps} on the boundary ones every {cfg.hybrid.refine_every} generations, "
+                f"{cfg.hybrid.constraint}; jax {jax.__version__} on {device_name()}, {precision}",
+                ["scene", "budget", "variant", "gens", "evaluations", "wall s", "HV median [min, max]",
+                 "fastest s", "least J", "feasible seeds", "pop. feasible (min)"], rows)
+    for note in notes:
+        print(note)
+    print_table("Targets (medians over seeds)", ["scene", "budget", "HV above the thesis methods",
+                                                  "fastest <= two_layer", "least energy <= incremental",
+                                                  "all feasible", "best ablation's HV"], targets(records))
+    plot_fronts(records, scenes, Path(args.figure))
+    print(f"figure: {args.figure}")
+    if args.json:
+        with open(args.json, "w") as handle:
+            json.dump({"preset": preset, "generations": cfg.generations, "trees": trees, "seeds": list(cfg.seeds),
+                       "hybrid": dataclasses.asdict(cfg.hybrid), "device": device_name(), "precision": precision,
+                       "notes": notes,
+                       "runs": [{"scene": s, "budget": b, **r} for (s, b), rs in records.items() for r in rs.values()]},
+                      handle)
+
+
+if __name__ == "__main__":
+    main()
