@@ -35,7 +35,7 @@ ENCODING_OF = {"direct": "direct", "incremental": "incremental", "two_layer": "t
 SEEDING = {"hybrid": "trees"}
 """Methods that always draw their first population one way (else the sweep's initialisation)."""
 INTERVAL_NOISE = 0.3  # log-normal spread of seeded intervals: exp(N(0, 0.3)) in [0.55, 1.8] (1 sigma)
-FASTEST_SHARE = 0.125  # "trees": the tree paths' durations fall log-uniformly to duration / 8
+FASTEST_SHARE = 0.125  # "trees": the tree paths' durations fall log-uniformly to duration / 8 (a choice, not tuned)
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
