@@ -64,6 +64,18 @@ def test_library_snippet_prints_a_front():
     assert float(lines[-2]) > 0  # the snippet's hypervolume
 
 
+def test_refine_snippet_makes_both_paths_feasible():
+    """The snippet of "The hybrid method", run as printed (float32): both straight lines
+    start in collision and `ur5jax.refine` brings both back feasible, as the text says."""
+    (snippet,) = [text for heading, text in code_blocks("python") if heading == "The hybrid method"]
+    code = snippet + (
+        "\nprint(float(jnp.min(method.evaluate(x)[1])), float(jnp.max(out.cv)), bool(jnp.all(out.improved)))\n")
+    done = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr[-2000:]
+    before, after, improved = done.stdout.strip().splitlines()[-1].split()
+    assert float(before) > 0 and float(after) == 0.0 and improved == "True"
+
+
 def _sweep_examples() -> list[list[str]]:
     examples = [args for args in commands("ur5jax.sweep") if "--distributed" not in args]  # test_sweep.py runs those
     assert examples[0] == [], "the set-up command (the default sweep) comes first"
