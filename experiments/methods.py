@@ -3,8 +3,8 @@
     python -m experiments.methods [--full] [--out DIR] [--seeds 0,1,2,3,4] [--fresh] [--SWEEP-KEY VALUE ...]
 
 Runs the sweep (`ur5jax.sweep`, in this process) with every method it knows
-(ur5jax.config.METHODS: direct, incremental, two_layer and any method added there
-later) on the thesis scene: by default the sweep's `quick` preset (population 40, 150
+(ur5jax.config.ALL_METHODS: the thesis's direct, incremental, two_layer, then hybrid and
+any method added there later) on the thesis scene: by default the sweep's `quick` preset (population 40, 150
 generations, N = 8, K = 4), with --full its `thesis` preset (the thesis's 50 x 2000,
 N = 27, K = 8; for a GPU), both over seeds 0..4 (at least 5 seeds: the exact one-sided
 rank test of two samples of 5 reaches p = 1/252).  Any other `--key value` is a sweep
@@ -68,7 +68,7 @@ def parse_args(argv):
     if taken:
         raise cli.BadInput(f"{taken[0]}: methods runs the sweep itself (preset quick, or thesis with --full)")
     preset = "thesis" if args.full else "quick"
-    overrides = ["--methods", ",".join(config_lib.METHODS), "--seeds", args.seeds, *rest]
+    overrides = ["--methods", ",".join(config_lib.ALL_METHODS), "--seeds", args.seeds, *rest]
     try:
         cfg = config_lib.build(preset, None, overrides)
     except config_lib.ConfigError as err:

@@ -349,4 +349,5 @@ def test_methods_tables_follow_the_sweep(methods_out):
 
 def test_methods_default_is_every_sweep_method():
     argv = methods.parse_args([]).sweep_argv
-    assert argv[argv.index("--methods") + 1].split(",") == list(config_lib.METHODS)
+    assert argv[argv.index("--methods") + 1].split(",") == list(config_lib.ALL_METHODS)
+    assert "hybrid" in config_lib.ALL_METHODS

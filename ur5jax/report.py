@@ -187,6 +187,11 @@ def _load_paths(out: Path, runs, scene: str) -> dict:
     return chosen
 
 
+def _thesis_seconds(method: str) -> str:
+    """The thesis's MATLAB run time of `method` for report.md, "-" for a method it lacks (hybrid)."""
+    return f"{THESIS_SECONDS[method]:,.0f}" if method in THESIS_SECONDS else "-"
+
+
 def _update(run: dict) -> str:
     """MOEA/D's replacement variant of a run; "-" for NSGA-II and PSO, which have none."""
     return run["update"] if run["algorithm"] == "moead" else "-"
@@ -220,7 +225,7 @@ def write_all(out: Path, config, runs, prep) -> None:
             f"| {r['method']} | {r['scene']} | {r['seed']} | {_update(r)} | {r['hypervolume']:.4g} | ({ref}) | "
             f"{r['n_feasible']}/{r['population']} | {len(r['front'])} | {r['wall_s']:.1f} | {r['compile_s']:.1f} | "
             f"{r.get('planner_s', 0.0):.1f} | "
-            f"{THESIS_SECONDS.get(r['method'], float('nan')):,.0f} |"
+            f"{_thesis_seconds(r['method'])} |"
         )
     lines += [
         "",
