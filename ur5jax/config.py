@@ -25,9 +25,10 @@ else:  # pragma: no cover
     import tomli as tomllib
 
 METHODS = ("direct", "incremental", "two_layer")
-"""The thesis's three methods (chapter 6): the default of a sweep, what experiments/ reproduce."""
+"""The thesis's three methods (chapter 6): the default of a sweep."""
 ALL_METHODS = METHODS + ("hybrid",)
-"""Every method a sweep accepts: the thesis's three and hybrid (ur5jax.refine)."""
+"""Every method a sweep accepts: the thesis's three and hybrid (ur5jax.refine); what
+experiments.methods runs by default."""
 ALGORITHM_NAMES = ("moead", "nsga2", "pso")
 INITIALISATIONS = ("uniform", "straight", "hrrt")
 
@@ -41,8 +42,8 @@ class SweepConfig:
     """Everything one sweep needs; a grid of methods x scenes x seeds.
 
     methods: any of ALL_METHODS; default the thesis's three (METHODS), hybrid on request
-    (`--methods hybrid`: its refinement costs gradient steps, and experiments/ reproduce
-    the thesis's three).  scenes: shipped scene
+    (`--methods hybrid`: its refinement costs gradient steps and its compilation a
+    quarter of a minute on a CPU).  scenes: shipped scene
     names, TOML paths or "random:SEED".  algorithm and `options` (the optimiser's options
     by name, e.g. {"decomposition": "pbi", "update": "batched"}).  n_waypoints N,
     dq_max (rad), h_min / h_max (s) as in SPEC.md section 5.  initialisation: "uniform"
