@@ -206,29 +206,18 @@ def _take(current: Array, iterates: Array, index: Array) -> Array:
     return stacked[index, jnp.arange(current.shape[0])]
 
 
-def _finite_min(f: Array) -> Array:
-    """(m,) smallest finite value per objective over all leading axes."""
-    f = f.reshape(-1, f.shape[-1])
-    return jnp.min(jnp.where(jnp.isfinite(f), f, jnp.inf), axis=0)
-
-
-def _positive(scale: Array) -> Array:
-    """A normalisation with non-positive or non-finite entries replaced by 1, as MOEA/D's."""
-    return jnp.where(jnp.isfinite(scale) & (scale > 0), scale, 1.0)
-
-
 @compiler.jit(static_argnames=("static", "config", "decomposition"))
 def _refine(arrays, static, x, lower, upper, weights, ideal, scale, config, decomposition, theta):
     evaluate = join_problem(arrays, static)
     f, cv = evaluate_population(evaluate, x)
     weights = jnp.full_like(f, 1.0 / f.shape[1]) if weights is None else jnp.broadcast_to(weights, f.shape)
-    ideal = _finite_min(f) if ideal is None else ideal
+    ideal = moead.finite_min(f) if ideal is None else ideal
     if scale is None:
         scale = jnp.max(jnp.where(jnp.isfinite(f), f, -jnp.inf), axis=0) - ideal
-    scale = _positive(scale)
+    scale = moead.positive_scale(scale)
     visited = descend(evaluate, x, lower, upper, weights, ideal - UTOPIA_MARGIN * scale, scale, config,
                       config.refine_steps, decomposition=decomposition, theta=theta)
-    ideal = jnp.minimum(ideal, _finite_min(visited.f))
+    ideal = jnp.minimum(ideal, moead.finite_min(visited.f))
 
     def g(f):
         return moead.scalarise(f, weights, ideal, scale, decomposition, theta)
@@ -299,14 +288,11 @@ def refine_state(state: moead.MOEADState, evaluate: Evaluate, lower: Array, uppe
     rows = jnp.arange(state.x.shape[0]) if rows is None else rows
     x, f, cv, weights = state.x[rows], state.f[rows], state.cv[rows], state.weights[rows]
 
-    def normalisation(ideal):
-        return _positive(moead.nadir(state) - ideal) if options.normalise else jnp.ones_like(ideal)
-
-    scale = normalisation(state.ideal)
+    scale = moead.normalisation(state, state.ideal, options)
     visited = descend(evaluate, x, lower, upper, weights, state.ideal - UTOPIA_MARGIN * scale, scale, config, steps,
                       decomposition=options.decomposition, theta=options.theta)
-    ideal = jnp.minimum(state.ideal, _finite_min(visited.f))
-    scale = normalisation(ideal)
+    ideal = jnp.minimum(state.ideal, moead.finite_min(visited.f))
+    scale = moead.normalisation(state, ideal, options)
 
     def g(f):
         return moead.scalarise(f, weights, ideal, scale, options.decomposition, options.theta)

@@ -19,7 +19,7 @@ One generation (`step`):
    the generation, so they are evaluated in ONE `evaluate` call.
 3. Update the ideal point with the children (Zhang & Li 2007, step 2.3);
    the nadir estimate is the worst value per objective of the population and
-   the archive together (see `_nadir` for why neither alone);
+   the archive together (see `nadir` for why neither alone);
    objectives are normalised by both.
 4. Replacement (Li & Zhang 2009, step 2.4), child y of subproblem i visits the
    members j of its pool in random order (a whole-population pool: T random
@@ -229,11 +229,26 @@ def scalarise(f: Array, weight: Array, ideal: Array, scale: Array, decomposition
     return d1 + theta * d2
 
 
-def _finite_min(f: Array) -> Array:
+def finite_min(f: Array) -> Array:
+    """(m,) smallest finite value per objective over all leading axes of f (..., m)."""
+    f = f.reshape(-1, f.shape[-1])
     return jnp.min(jnp.where(jnp.isfinite(f), f, jnp.inf), axis=0)
 
 
-def _nadir(state: MOEADState) -> Array:
+def positive_scale(scale: Array) -> Array:
+    """A normalisation (m,) with its non-positive or non-finite entries replaced by 1."""
+    return jnp.where(jnp.isfinite(scale) & (scale > 0), scale, 1.0)
+
+
+def normalisation(state: MOEADState, ideal: Array, options: MOEADOptions) -> Array:
+    """(m,) the scale of the replacement's g: nadir - ideal (`nadir`), or ones when
+    `options.normalise` is off.  ur5jax.refine normalises with it too."""
+    if options.normalise:
+        return positive_scale(nadir(state) - ideal)
+    return jnp.ones_like(ideal)
+
+
+def nadir(state: MOEADState) -> Array:
     """(m,) nadir estimate: the worst finite value per objective over the
     population and the archive together.
 
@@ -254,10 +269,6 @@ def _nadir(state: MOEADState) -> Array:
     held = jnp.concatenate([jnp.where(jnp.isfinite(state.f), state.f, -jnp.inf),
                             jnp.where(state.archive.valid[:, None], state.archive.f, -jnp.inf)])
     return jnp.max(held, axis=0)
-
-
-nadir = _nadir
-"""Public name of the nadir estimate (ur5jax.refine normalises as the replacement does)."""
 
 
 def init(key: Array, evaluate: Evaluate, lower, upper, population: int,
@@ -296,7 +307,7 @@ def _initial_state(x: Array, f: Array, cv: Array, key_state: Array,
         x=x, f=f, cv=cv,
         weights=jnp.asarray(weights, x.dtype),
         neighbours=jnp.asarray(neighbourhoods(weights, size)),
-        ideal=_finite_min(f),
+        ideal=finite_min(f),
         archive=archive,
         reference_point=reference_point_from(f, options.reference_point),
         key=key_state,
@@ -509,12 +520,8 @@ def step(state: MOEADState, key: Array, evaluate: Evaluate, lower: Array, upper:
     children = _make_children(u, state.x, parent_a, parent_b, lower, upper, options)  # (P, n)
     f_children, cv_children = evaluate_population(evaluate, children)           # (P, m), (P,)
 
-    ideal = jnp.minimum(state.ideal, _finite_min(f_children))                  # (m,) step 2.3
-    if options.normalise:
-        scale = _nadir(state) - ideal
-        scale = jnp.where(jnp.isfinite(scale) & (scale > 0), scale, 1.0)     # (m,)
-    else:
-        scale = jnp.ones_like(ideal)
+    ideal = jnp.minimum(state.ideal, finite_min(f_children))                   # (m,) step 2.3
+    scale = normalisation(state, ideal, options)                               # (m,)
 
     def g(f, weight):
         return scalarise(f, weight, ideal, scale, options.decomposition, options.theta)
