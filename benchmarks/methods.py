@@ -355,12 +355,19 @@ def main(argv=None):
                 bar.update(1)
             records[(name, "equal evaluations")] = equal_evals
             records[(name, "equal wall time")] = equal_wall
+            scene_rows = []
             for budget_name, by_variant in ((f"evaluations", equal_evals), (f"wall {budget:.1f} s", equal_wall)):
-                rows += [_row(name, budget_name, r, ratio) for r in by_variant.values()]
+                scene_rows += [_row(name, budget_name, r, ratio) for r in by_variant.values()]
+            rows += scene_rows
             notes.append(f"{name}: r = {ratio:.1f} (value-and-gradient / evaluation of {sample.shape[0]} paths), "
                          f"hybrid {equal_evals['hybrid']['generations']} generations at equal evaluations, "
                          f"W = {budget:.1f} s, HRRT plan {scene.plan_s:.1f} s (trees {scene.trees_s:.1f} s), "
                          f"compile {scene.compile_s:.0f} s")
+            # each scene's rows as it finishes (and the JSON so far), so that a time limit keeps the finished scenes
+            tqdm.write("\n".join(" | ".join(f"{v:.4g}" if isinstance(v, float) else str(v) for v in row)
+                                 for row in scene_rows) + "\n" + notes[-1])
+            if args.json:
+                write_json(args.json, preset, cfg, trees, notes, records)
 
     precision = "float64" if jax.config.jax_enable_x64 else "float32"
     print_table(f"{len(cfg.seeds)} seeds per scene, preset {preset} (P = {cfg.population}, G = {cfg.generations}, "
@@ -378,12 +385,18 @@ def main(argv=None):
     plot_fronts(records, scenes, Path(args.figure))
     print(f"figure: {args.figure}")
     if args.json:
-        with open(args.json, "w") as handle:
-            json.dump({"preset": preset, "generations": cfg.generations, "trees": trees, "seeds": list(cfg.seeds),
-                       "hybrid": dataclasses.asdict(cfg.hybrid), "device": device_name(), "precision": precision,
-                       "notes": notes,
-                       "runs": [{"scene": s, "budget": b, **r} for (s, b), rs in records.items() for r in rs.values()]},
-                      handle)
+        write_json(args.json, preset, cfg, trees, notes, records)
+
+
+def write_json(path: str, preset: str, cfg: config_lib.SweepConfig, trees: int, notes: list, records: dict) -> None:
+    """Every run so far (fronts included), with the settings and the device."""
+    precision = "float64" if jax.config.jax_enable_x64 else "float32"
+    with open(path, "w") as handle:
+        json.dump({"preset": preset, "generations": cfg.generations, "trees": trees, "seeds": list(cfg.seeds),
+                   "hybrid": dataclasses.asdict(cfg.hybrid), "device": device_name(), "precision": precision,
+                   "notes": notes,
+                   "runs": [{"scene": s, "budget": b, **r} for (s, b), rs in records.items() for r in rs.values()]},
+                  handle)
 
 
 if __name__ == "__main__":
