@@ -51,7 +51,9 @@ def sbx_spread(u: Array, beta: Array, eta: float | Array) -> Array:
     power = 1.0 / (eta + 1.0)
     alpha = 2.0 - beta ** -(eta + 1.0)
     inside = u * alpha
-    return jnp.where(u <= 1.0 / alpha, inside ** power, (1.0 / (2.0 - inside)) ** power)
+    # one power of the branch's base rather than both powers and a select of the results:
+    # the same value, one transcendental fewer per variable
+    return jnp.where(u <= 1.0 / alpha, inside, 1.0 / (2.0 - inside)) ** power
 
 
 def sbx(u_pair: Array, u_spread: Array, u_cross: Array, u_swap: Array, parent_a: Array,
@@ -128,11 +130,14 @@ def polynomial_mutation(r: Array, u_mutate: Array, x: Array, lower: Array, upper
     # b^(1/p) - 1 = expm1(log1p(b - 1) / p). In float32, 1 - d rounds to 1 for d below
     # 6e-8, so the direct form cannot move x finer than ~1e-7 of the span near a bound
     # (ZDT6 needs x down to ~1e-8: IGD 0.03-0.05 instead of 0.009 in float64).
-    reach_1 = -jnp.expm1(power * jnp.log1p(-delta_1))                        # 1 - (1-d1)^p
-    reach_2 = -jnp.expm1(power * jnp.log1p(-delta_2))
-    left = jnp.expm1(jnp.log1p(-(1.0 - 2.0 * r) * reach_1) / power)             # r <= 1/2
-    right = -jnp.expm1(jnp.log1p(-(2.0 * r - 1.0) * reach_2) / power)           # r > 1/2
-    delta_q = jnp.where(r <= 0.5, left, right)                                 # (n,) in [-1, 1]
+    # Each variable needs one branch only: it is chosen before the transcendentals (four
+    # per variable, not eight; the same values), r <= 1/2 moving towards the lower bound.
+    lower_side = r <= 0.5
+    delta = jnp.where(lower_side, delta_1, delta_2)
+    reach = -jnp.expm1(power * jnp.log1p(-delta))                              # 1 - (1-d)^p
+    weight = jnp.where(lower_side, 1.0 - 2.0 * r, 2.0 * r - 1.0)
+    step = jnp.expm1(jnp.log1p(-weight * reach) / power)                       # dq below, -dq above
+    delta_q = jnp.where(lower_side, step, -step)                               # (n,) in [-1, 1]
     mutates = (u_mutate < probability) & (span > 0)                            # (n,) bool
     mutated = jnp.where(mutates, x + delta_q * span, x)
     return jnp.clip(mutated, lower, upper)             # rounding only
