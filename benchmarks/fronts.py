@@ -20,8 +20,11 @@ the speed-up, reference run s / ur5jax run s. Besides ur5jax's defaults (Li & Zh
 needs), MOEA/D also runs in Zhang & Li 2007's own setting (`moead-zl2007`), the one
 pymoo implements, for a like-for-like comparison.
 
-    python -m benchmarks.fronts [--problems zdt1,mw1] [--seeds 5] [--generations 250]
-                                [--population 100] [--x64] [--json FILE]
+    python -m benchmarks.fronts [--problems zdt1,mw1] [--algorithms moead,nsga2] [--seeds 5]
+                                [--generations 250] [--population 100] [--x64] [--json FILE]
+
+--algorithms nsga2 runs ur5jax's NSGA-II variants and pymoo's NSGA-II only (a few
+minutes, where pymoo's MOEA/D alone takes about half an hour).
 """
 from __future__ import annotations
 
@@ -123,6 +126,8 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--problems", default=",".join(name for name in PROBLEMS
                                                        if name != "constrained_circle"))
+    parser.add_argument("--algorithms", default="moead,nsga2",
+                        help="the algorithm families to run, ur5jax's variants and pymoo's reference alike")
     parser.add_argument("--seeds", type=int, default=5)
     parser.add_argument("--generations", type=int, default=250)
     parser.add_argument("--population", type=int, default=100)
@@ -130,6 +135,11 @@ def main(argv=None):
     parser.add_argument("--no-reference", action="store_true", help="ur5jax's rows only")
     parser.add_argument("--json", help="also write the rows to this JSON file")
     args = parser.parse_args(argv)
+    algorithms = args.algorithms.split(",")
+    unknown = sorted(set(algorithms) - {"moead", "nsga2"})
+    if unknown or not algorithms:
+        parser.error(f"--algorithms takes moead and/or nsga2, got {args.algorithms!r}")
+    variants = {name: spec for name, spec in VARIANTS.items() if spec[0] in algorithms}
     if args.x64:
         jax.config.update("jax_enable_x64", True)
     try:
@@ -145,31 +155,33 @@ def main(argv=None):
         problem = PROBLEMS[name]
         reference = problem.front()
         record = {"problem": name, "n": len(problem.lower)}
-        for variant, (algorithm, options) in VARIANTS.items():
+        for variant, (algorithm, options) in variants.items():
             value, feasible, compile_s, run_s = run_ur5jax(
                 problem, algorithm, options, seeds, args.population, args.generations, reference)
             record[variant] = dict(igd=value, feasible=feasible, compile_s=compile_s, run_s=run_s)
         if have_pymoo:
             for algorithm in ("moead", "nsga2"):
-                if algorithm == "moead" and problem.constrained:
+                if algorithm == "moead" and (problem.constrained or "moead" not in algorithms):
                     continue
+                if algorithm == "nsga2" and "nsga2" not in algorithms and not problem.constrained:
+                    continue   # pymoo's NSGA-II is MOEA/D's reference only where its MOEA/D refuses constraints
                 value, feasible, run_s = run_pymoo(problem, algorithm, seeds, args.population,
                                                    args.generations, reference)
                 record[f"pymoo-{algorithm}"] = dict(igd=value, feasible=feasible, run_s=run_s)
         records.append(record)
-        rows.append(_row(record, len(seeds)))
+        rows.append(_row(record, len(seeds), variants))
         print(f"{name} done", flush=True)
 
     header = ["problem", "n"]
-    for variant in VARIANTS:
+    for variant in variants:
         header += [f"{variant} IGD", "feasible", "run s"]
     header += ["pymoo MOEA/D IGD", "run s", "pymoo NSGA-II IGD", "feasible", "run s"]
-    header += [f"{variant} / ref" for variant in VARIANTS] + [f"{variant} speed-up" for variant in VARIANTS]
+    header += [f"{variant} / ref" for variant in variants] + [f"{variant} speed-up" for variant in variants]
     precision = "float64" if jax.config.jax_enable_x64 else "float32"
     print_table(f"Median over {len(seeds)} seeds, P = {args.population}, {args.generations} "
                 f"generations, jax {jax.__version__} on {device_name()}, {precision}; "
                 f"ur5jax compile s per problem and variant: "
-                f"{np.median([r[v]['compile_s'] for r in records for v in VARIANTS]):.2f} (median)",
+                f"{np.median([r[v]['compile_s'] for r in records for v in variants]):.2f} (median)",
                 header, rows)
     if args.json:
         with open(args.json, "w") as handle:
@@ -186,19 +198,19 @@ def _reference(record, variant):
     return record.get(key)
 
 
-def _row(record, seeds):
+def _row(record, seeds, variants):
     def cell(entry, field):
         return "-" if entry is None else entry[field]
 
     row = [record["problem"], record["n"]]
-    for variant in VARIANTS:
+    for variant in variants:
         entry = record[variant]
         row += [entry["igd"], f"{entry['feasible']}/{seeds}", entry["run_s"]]
     moead, nsga2 = record.get("pymoo-moead"), record.get("pymoo-nsga2")
     row += [cell(moead, "igd"), cell(moead, "run_s"), cell(nsga2, "igd"),
             "-" if nsga2 is None else f"{nsga2['feasible']}/{seeds}", cell(nsga2, "run_s")]
     for field in ("igd", "run_s"):
-        for variant in VARIANTS:
+        for variant in variants:
             reference = _reference(record, variant)
             if reference is None:
                 row.append("-")
