@@ -137,7 +137,7 @@ def main(argv=None):
     args = parser.parse_args(argv)
     algorithms = args.algorithms.split(",")
     unknown = sorted(set(algorithms) - {"moead", "nsga2"})
-    if unknown or not algorithms:
+    if unknown:
         parser.error(f"--algorithms takes moead and/or nsga2, got {args.algorithms!r}")
     variants = {name: spec for name, spec in VARIANTS.items() if spec[0] in algorithms}
     if args.x64:

@@ -52,7 +52,7 @@ def sbx_spread(u: Array, beta: Array, eta: float | Array) -> Array:
     alpha = 2.0 - beta ** -(eta + 1.0)
     inside = u * alpha
     # one power of the branch's base rather than both powers and a select of the results:
-    # the same value, one transcendental fewer per variable
+    # the same value, one power fewer per spread factor
     return jnp.where(u <= 1.0 / alpha, inside, 1.0 / (2.0 - inside)) ** power
 
 
