@@ -27,6 +27,11 @@ def device_name() -> str:
     return f"{dev.platform}:{getattr(dev, 'device_kind', '')}"
 
 
+def precision() -> str:
+    """"float64" where jax_enable_x64 is on, else "float32"."""
+    return "float64" if jax.config.jax_enable_x64 else "float32"
+
+
 def print_table(title: str, header: list[str], rows: list[list]) -> None:
     cells = [header] + [[f"{c:.3g}" if isinstance(c, float) else str(c) for c in row] for row in rows]
     widths = [max(len(r[i]) for r in cells) for i in range(len(header))]

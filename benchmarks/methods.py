@@ -55,7 +55,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from benchmarks.common import device_name, print_table
+from benchmarks.common import device_name, precision, print_table
 from ur5jax import compiler, hrrt, methods, optim
 from ur5jax import config as config_lib
 from ur5jax.metrics import hypervolume
@@ -88,6 +88,9 @@ ABLATIONS = [
     Variant("hybrid -incremental (direct)", "direct", "trees", "default"),
 ]
 VARIANTS = THESIS + [HYBRID] + ABLATIONS
+HEADER = ["scene", "budget", "variant", "gens", "evaluations", "wall s", "HV median [min, max]",
+          "fastest s", "least J", "feasible seeds", "pop. feasible (min)"]
+"""The columns of the table of runs (`_row`)."""
 CHUNK = 10  # generations per compiled call (refine.run places the passes by generation)
 
 
@@ -364,19 +367,17 @@ def main(argv=None):
                          f"W = {budget:.1f} s, HRRT plan {scene.plan_s:.1f} s (trees {scene.trees_s:.1f} s), "
                          f"compile {scene.compile_s:.0f} s")
             # each scene's rows as it finishes (and the JSON so far), so that a time limit keeps the finished scenes
-            tqdm.write("\n".join(" | ".join(f"{v:.4g}" if isinstance(v, float) else str(v) for v in row)
-                                 for row in scene_rows) + "\n" + notes[-1])
+            print_table(f"{name}, as it finished", HEADER, scene_rows)
+            print(notes[-1])
             if args.json:
                 write_json(args.json, preset, cfg, trees, notes, records)
 
-    precision = "float64" if jax.config.jax_enable_x64 else "float32"
     print_table(f"{len(cfg.seeds)} seeds per scene, preset {preset} (P = {cfg.population}, G = {cfg.generations}, "
                 f"N = {cfg.n_waypoints}, K = {cfg.problem.samples_per_segment}, {trees} HRRT trees), hybrid "
                 f"{cfg.hybrid.refine_steps} steps of {cfg.hybrid.step_size} on all subproblems first, "
                 f"{cfg.hybrid.extreme_steps} on the boundary ones every {cfg.hybrid.refine_every} generations, "
-                f"{cfg.hybrid.constraint}; jax {jax.__version__} on {device_name()}, {precision}",
-                ["scene", "budget", "variant", "gens", "evaluations", "wall s", "HV median [min, max]",
-                 "fastest s", "least J", "feasible seeds", "pop. feasible (min)"], rows)
+                f"{cfg.hybrid.constraint}; jax {jax.__version__} on {device_name()}, {precision()}",
+                HEADER, rows)
     for note in notes:
         print(note)
     print_table("Targets (medians over seeds)", ["scene", "budget", "HV above the thesis methods",
@@ -390,10 +391,9 @@ def main(argv=None):
 
 def write_json(path: str, preset: str, cfg: config_lib.SweepConfig, trees: int, notes: list, records: dict) -> None:
     """Every run so far (fronts included), with the settings and the device."""
-    precision = "float64" if jax.config.jax_enable_x64 else "float32"
     with open(path, "w") as handle:
         json.dump({"preset": preset, "generations": cfg.generations, "trees": trees, "seeds": list(cfg.seeds),
-                   "hybrid": dataclasses.asdict(cfg.hybrid), "device": device_name(), "precision": precision,
+                   "hybrid": dataclasses.asdict(cfg.hybrid), "device": device_name(), "precision": precision(),
                    "notes": notes,
                    "runs": [{"scene": s, "budget": b, **r} for (s, b), rs in records.items() for r in rs.values()]},
                   handle)
