@@ -194,7 +194,7 @@ def claims(stats: dict) -> dict:
                                    "ratio": ratio, "thesis_ratio": thesis.THESIS_SECONDS["direct"] / thesis.THESIS_SECONDS["two_layer"]}
         out["two_layer_worse"] = rank_verdict(stats["direct"]["hypervolume"], stats["two_layer"]["hypervolume"])
     else:
-        out["two_layer_faster"] = out["two_layer_worse"] = missing("direct", "two_layer")
+        out["two_layer_faster"], out["two_layer_worse"] = missing("direct", "two_layer"), missing("direct", "two_layer")
     if {"direct", "incremental"} <= set(stats):
         out["incremental_better"] = rank_verdict(stats["incremental"]["hypervolume"], stats["direct"]["hypervolume"])
     else:

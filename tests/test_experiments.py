@@ -317,6 +317,9 @@ def test_claims_are_decided_each_way():
     assert verdicts["incremental_better"]["verdict"] == "holds"
     verdicts = methods.claims({"direct": _stats(low, 1.0)})
     assert {v["verdict"] for v in verdicts.values()} == {"not decided"}
+    # each undecided claim keeps its own text (they once shared one dict, and both
+    # two_layer rows of table.md read "two_layer's front is worse")
+    assert {name: v["claim"] for name, v in verdicts.items()} == {name: thesis.THESIS_CLAIMS[name] for name in verdicts}
 
 
 @pytest.fixture(scope="module")
