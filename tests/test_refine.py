@@ -20,7 +20,7 @@ import pytest
 import ur5jax
 from ur5jax import methods, optim, problem
 from ur5jax.optim import moead
-from ur5jax.refine import (HybridConfig, boundary_subproblems, descend, refine_state,
+from ur5jax.refine import (HybridConfig, boundary_subproblems, descend, inject_archive, refine_state,
                            refinement_cost)
 from ur5jax.refine import run as run_hybrid
 from ur5jax.scene import get_scene
@@ -239,16 +239,73 @@ def test_run_places_the_passes_and_resumes_exactly():
     np.testing.assert_array_equal(np.asarray(boundary_subproblems(state.weights)), [P - 1, 0])
 
 
-def test_refinement_cost_counts_the_passes():
-    config = HybridConfig(refine_every=3, refine_steps=4, extreme_steps=7)
+@pytest.mark.parametrize("fast_start", [0, 11])
+def test_refinement_cost_counts_the_passes(fast_start):
+    config = HybridConfig(refine_every=3, refine_steps=4, extreme_steps=7, fast_start_steps=fast_start)
 
     def by_hand(start, generations):
         first = [t for t in range(start, start + generations) if t == 0]
         boundary = [t for t in range(start, start + generations) if t > 0 and t % 3 == 0]
-        return 10 * len(first) + 2 * len(boundary), 40 * len(first) + 14 * len(boundary)
+        copy = len(first) * (fast_start > 0)   # one row, fast_start steps, then its last point
+        return 10 * len(first) + copy + 2 * len(boundary), 40 * len(first) + fast_start * copy + 14 * len(boundary)
 
     for start, generations in [(0, 0), (0, 1), (0, 3), (0, 4), (0, 10), (1, 2), (2, 5), (3, 1), (4, 2), (5, 9)]:
         assert refinement_cost(10, 2, start, generations, config) == by_hand(start, generations)
+
+
+def test_fast_start_refines_a_copy_into_the_archive_and_boundary_passes_inject_it():
+    """fast_start_steps: before generation 0 a copy of the fastest subproblem (weight 1 on
+    objective 0) descends; the population keeps its rows, the archive gets the visited
+    points; the boundary pass at t = 2 first injects the archive's best for that
+    subproblem.  The same state as the pieces composed by hand, and not the state of the
+    run without the fast start."""
+    state, options = toy_state()
+    config = HybridConfig(refine_every=2, refine_steps=2, extreme_steps=3, step_size=0.1,
+                          extreme_step_size=(0.3, 0.02), fast_start_steps=6)
+    lower, upper = jnp.asarray(LOWER), jnp.asarray(UPPER)
+    whole, _ = run_hybrid(state, 0, toy, lower, upper, generations=4, options=options, config=config)
+    plain, _ = run_hybrid(state, 0, toy, lower, upper, generations=4, options=options,
+                          config=dataclasses.replace(config, fast_start_steps=0))
+
+    one_pass = jax.jit(refine_state, static_argnames=("evaluate", "config", "steps"))
+    fastest = boundary_subproblems(state.weights)[:1]
+    by_hand = one_pass(state, toy, lower, upper, options, config, 2)
+    copy = one_pass(by_hand, toy, lower, upper, options, config, 6, fastest, jnp.asarray([0.3]))
+    for name in ("x", "f"):     # the copy moved, and its row stays out of the population
+        assert not np.array_equal(np.asarray(getattr(copy, name)), np.asarray(getattr(by_hand, name)))
+    by_hand = by_hand._replace(archive=copy.archive)
+    for t in range(4):
+        if t == 2:
+            by_hand = inject_archive(by_hand, fastest, options)
+            by_hand = one_pass(by_hand, toy, lower, upper, options, config, 3, boundary_subproblems(by_hand.weights),
+                               jnp.asarray([0.3, 0.02]))
+        by_hand, _ = optim.run(by_hand, toy, lower, upper, generations=1, options=options)
+    for name in ("x", "f", "cv", "ideal"):
+        np.testing.assert_allclose(np.asarray(getattr(whole, name)), np.asarray(getattr(by_hand, name)), rtol=1e-9,
+                                   atol=1e-12)
+    assert np.max(np.abs(np.asarray(plain.x) - np.asarray(whole.x))) > 1e-6
+
+
+def test_inject_archive_takes_only_a_better_point():
+    """The fastest subproblem (weight (1, 0): f0 = |x|^2 decides) takes the archive's
+    point nearest the origin when that beats its own solution under CDP (an infeasible
+    solution loses to any archive point), and keeps its solution otherwise."""
+    state, options = toy_state()
+    row = boundary_subproblems(state.weights)[:1]
+    archive_x = jnp.asarray([[0.6, 0.5], [1.0, 1.0], [2.0, 0.0]])     # feasible (x0 + x1 >= 1)
+    archive = optim.archive_update(state.archive._replace(valid=jnp.zeros_like(state.archive.valid)), archive_x,
+                                   *toy(archive_x))
+    for own, taken in (([0.1, 0.1], True), ([0.5, 0.5], False), ([0.6, 0.5], False)):
+        x = state.x.at[row].set(jnp.asarray([own]))
+        f, cv = toy(x)
+        before = state._replace(x=x, f=f, cv=cv, archive=archive, ideal=jnp.minimum(state.ideal, jnp.min(f, axis=0)))
+        after = inject_archive(before, row, options)
+        want = [0.6, 0.5] if taken else own
+        np.testing.assert_allclose(np.asarray(after.x[row[0]]), want)
+        np.testing.assert_allclose(np.asarray(after.f), np.asarray(toy(after.x)[0]), rtol=1e-12)
+        np.testing.assert_allclose(np.asarray(after.cv), np.asarray(toy(after.x)[1]), atol=1e-12)
+        others = np.arange(P) != int(row[0])
+        np.testing.assert_array_equal(np.asarray(after.x)[others], np.asarray(before.x)[others])
 
 
 # ------------------------------------------------------------------ the arm

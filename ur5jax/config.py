@@ -124,8 +124,10 @@ def quick() -> SweepConfig:
 # intervals are a third of those at N = 8, and so is its rate.  experiments.methods --full
 # --methods hybrid (thesis scene, seeds 0-4, CPU): with (0.01, 0.05) hypervolume 4006
 # [3971, 4195], fastest 1.50 s, least energy 98.1 J; with (0.003, 0.05) 4080 [4030, 4169],
-# 1.41 s, 96.4 J (two_layer: 1.38 s).
-HYBRID_N27 = HybridConfig(extreme_step_size=(0.003, 0.05))
+# 1.41 s, 96.4 J (two_layer: 1.38 s).  And a fast start (refine.HybridConfig.fast_start_steps,
+# 300 steps): seeds 0-9 on 2026-12-19 (mujoco 4.2.0), without -> with, hypervolume 4118 ->
+# 4077, fastest 1.428 -> 1.370 s (quicker on 8 of 10 seeds), least energy 92.9 -> 96.1 J.
+HYBRID_N27 = HybridConfig(extreme_step_size=(0.003, 0.05), fast_start_steps=300)
 
 
 def thesis() -> SweepConfig:

@@ -45,7 +45,11 @@ method's loop, MOEA/D generations (ur5jax.optim) with two kinds of pass:
   neighbourhoods are one-sided, and the fastest path lies on the constraint boundary
   (the torque and speed limits), where variation alone converges slowly; they also fix
   the front's ends.  benchmarks/methods.py measures both
-  kinds of pass by leaving each out.
+  kinds of pass by leaving each out;
+- with `fast_start_steps` (the presets with N = 27), before generation 0 a copy of the
+  fastest subproblem takes that many steps, its visited points entering the archive
+  only, and every boundary pass first lets the fastest subproblem take the archive's
+  best point for it where that is better under CDP (archive injection, `inject_archive`).
 Nothing here knows about robots: `evaluate` is any differentiable population evaluator
 x (P, n) -> (f (P, m), cv (P,)).
 """
@@ -104,6 +108,18 @@ class HybridConfig:
     both ends made the energy end worse (81.5 / 20.7 / 16.8 J); steps in log h (a
     relative step, one rate) gave the CPU size the same fast end but cost the thesis size
     2 % of hypervolume on 9 of 10 seeds.
+    fast_start_steps: 0 (off), or the steps of a pass before generation 0 on a copy of
+    the first objective's boundary subproblem (the fastest path), at that objective's
+    extreme_step_size, whose visited points enter the archive only; every boundary pass
+    then first takes the archive's best point for that subproblem where it is better under
+    CDP (`inject_archive`).  At N = 27 the fast end's tree path, seeded too fast, loses its
+    shape to less violating children within 10 generations (README, the hybrid method);
+    the copy keeps the tree's shape while its timing is refined.  Written into the
+    population at generation 0 instead, the feasible fast path's children took over the
+    still infeasible subproblems and the front shrank towards the fast end (thesis preset,
+    seeds 0-9: hypervolume 4118 -> 4016, least energy 92.9 -> 101 J, fastest 1.428 ->
+    1.368 s); through the archive, from generation refine_every: 4077, 96.1 J, 1.370 s
+    (`config.HYBRID_N27` sets 300).
     constraint: one of CONSTRAINT_TREATMENTS.  penalty: rho, the weight of the violation
     (cv is O(1) for a clear violation, g spans about 1 across the front).
     step_size 0.05 rather than 0.02 (measured while it drove the boundary passes too):
@@ -116,6 +132,7 @@ class HybridConfig:
     refine_every: int = 20
     refine_steps: int = 5
     extreme_steps: int = 40
+    fast_start_steps: int = 0
     step_size: float = 0.05
     extreme_step_size: tuple[float, ...] = (0.01, 0.05)
     constraint: str = "augmented_lagrangian"
@@ -125,6 +142,7 @@ class HybridConfig:
         _count("refine_every", self.refine_every, 1)
         _count("refine_steps", self.refine_steps, 1)
         _count("extreme_steps", self.extreme_steps, 1)
+        _count("fast_start_steps", self.fast_start_steps, 0)
         for name in ("step_size", "penalty"):
             _positive(name, getattr(self, name))
         if not isinstance(self.extreme_step_size, tuple) or not self.extreme_step_size:
@@ -340,6 +358,26 @@ def refine_state(state: moead.MOEADState, evaluate: Evaluate, lower: Array, uppe
                           cv=state.cv.at[rows].set(_take(cv, visited.cv, index)), ideal=ideal, archive=archive)
 
 
+def inject_archive(state: moead.MOEADState, rows: Array, options: moead.MOEADOptions) -> moead.MOEADState:
+    """Each subproblem of `rows` ((k,) int32, distinct) takes the archive's best point
+    under its g (the replacement's normalisation) where that point is better under CDP
+    (Deb 2000; archive points are feasible) than its solution; archive injection."""
+    scale = moead.normalisation(state, state.ideal, options)
+    weights = state.weights[rows]                                               # (k, m)
+    archive_f = state.archive.f.astype(state.f.dtype)                           # (C, m)
+    g_archive = moead.scalarise(archive_f[None], weights[:, None], state.ideal, scale, options.decomposition,
+                                options.theta)                                  # (k, C)
+    g_archive = jnp.where(state.archive.valid[None], g_archive, jnp.inf)
+    best = jnp.argmin(g_archive, axis=1)                                        # (k,)
+    g_own = moead.scalarise(state.f[rows], weights, state.ideal, scale, options.decomposition, options.theta)
+    g_best = jnp.take_along_axis(g_archive, best[:, None], axis=1)[:, 0]
+    take = cdp.cdp_better(g_best, jnp.zeros_like(g_best), g_own, state.cv[rows])  # (k,) bool
+    x = jnp.where(take[:, None], state.archive.x[best].astype(state.x.dtype), state.x[rows])
+    f = jnp.where(take[:, None], archive_f[best], state.f[rows])
+    cv = jnp.where(take, jnp.zeros_like(g_best), state.cv[rows])
+    return state._replace(x=state.x.at[rows].set(x), f=state.f.at[rows].set(f), cv=state.cv.at[rows].set(cv))
+
+
 def run(state: moead.MOEADState, start, evaluate: Evaluate, lower, upper, *, generations: int,
         options: moead.MOEADOptions, config: HybridConfig):
     """`generations` MOEA/D generations t = start, start + 1, ... with the passes of the
@@ -373,9 +411,16 @@ def _run(state, start, arrays, static, lower, upper, generations, options, confi
     lower, upper = as_bounds(lower, upper)
 
     def first_pass(state):
-        return refine_state(state, evaluate, lower, upper, options, config, config.refine_steps)
+        state = refine_state(state, evaluate, lower, upper, options, config, config.refine_steps)
+        if config.fast_start_steps:  # a copy of the fastest subproblem; only its archive is kept
+            fast = refine_state(state, evaluate, lower, upper, options, config, config.fast_start_steps,
+                                boundary_subproblems(state.weights)[:1], jnp.asarray(config.extreme_step_size[:1]))
+            state = state._replace(archive=fast.archive)
+        return state
 
     def boundary_pass(state):
+        if config.fast_start_steps:
+            state = inject_archive(state, boundary_subproblems(state.weights)[:1], options)
         return refine_state(state, evaluate, lower, upper, options, config, config.extreme_steps,
                             boundary_subproblems(state.weights), jnp.asarray(config.extreme_step_size))
 
@@ -392,9 +437,12 @@ def refinement_cost(population: int, objectives: int, start: int, generations: i
                     config: HybridConfig) -> tuple[int, int]:
     """(plain evaluations, value-and-gradient evaluations), in rows, that `run`'s passes
     spend in generations start .. start + generations - 1: P (S + 1) for the first pass,
-    m (extreme_steps + 1) for each boundary pass."""
+    fast_start_steps + 1 more for its copy of the fastest subproblem, m (extreme_steps + 1)
+    for each boundary pass."""
     first = int(start == 0 < generations)
     boundary = len(range(max(start, 1) + (-max(start, 1)) % config.refine_every, start + generations,
                          config.refine_every))
-    plain = population * first + objectives * boundary
-    return plain, population * config.refine_steps * first + objectives * config.extreme_steps * boundary
+    fast = first * (config.fast_start_steps > 0)
+    plain = population * first + fast + objectives * boundary
+    return plain, (population * config.refine_steps * first + config.fast_start_steps * fast
+                   + objectives * config.extreme_steps * boundary)
