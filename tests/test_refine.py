@@ -306,6 +306,12 @@ def test_inject_archive_takes_only_a_better_point():
         np.testing.assert_allclose(np.asarray(after.cv), np.asarray(toy(after.x)[1]), atol=1e-12)
         others = np.arange(P) != int(row[0])
         np.testing.assert_array_equal(np.asarray(after.x)[others], np.asarray(before.x)[others])
+    # an empty archive (nothing feasible found yet) injects nothing, even into an infeasible row
+    empty = before._replace(archive=archive._replace(valid=jnp.zeros_like(archive.valid)),
+                            x=state.x.at[row].set(jnp.asarray([[0.1, 0.1]])))
+    empty = empty._replace(f=toy(empty.x)[0], cv=toy(empty.x)[1])
+    assert float(empty.cv[row[0]]) > 0
+    np.testing.assert_array_equal(np.asarray(inject_archive(empty, row, options).x), np.asarray(empty.x))
 
 
 # ------------------------------------------------------------------ the arm

@@ -361,7 +361,8 @@ def refine_state(state: moead.MOEADState, evaluate: Evaluate, lower: Array, uppe
 def inject_archive(state: moead.MOEADState, rows: Array, options: moead.MOEADOptions) -> moead.MOEADState:
     """Each subproblem of `rows` ((k,) int32, distinct) takes the archive's best point
     under its g (the replacement's normalisation) where that point is better under CDP
-    (Deb 2000; archive points are feasible) than its solution; archive injection."""
+    (Deb 2000; archive points are feasible) than its solution; archive injection.  While
+    the archive is empty nothing changes."""
     scale = moead.normalisation(state, state.ideal, options)
     weights = state.weights[rows]                                               # (k, m)
     archive_f = state.archive.f.astype(state.f.dtype)                           # (C, m)
@@ -371,7 +372,8 @@ def inject_archive(state: moead.MOEADState, rows: Array, options: moead.MOEADOpt
     best = jnp.argmin(g_archive, axis=1)                                        # (k,)
     g_own = moead.scalarise(state.f[rows], weights, state.ideal, scale, options.decomposition, options.theta)
     g_best = jnp.take_along_axis(g_archive, best[:, None], axis=1)[:, 0]
-    take = cdp.cdp_better(g_best, jnp.zeros_like(g_best), g_own, state.cv[rows])  # (k,) bool
+    take = state.archive.valid[best] & cdp.cdp_better(g_best, jnp.zeros_like(g_best), g_own, state.cv[rows])
+    # (k,) bool; an empty archive (nothing feasible yet) gives nothing, though an infeasible row loses to any point
     x = jnp.where(take[:, None], state.archive.x[best].astype(state.x.dtype), state.x[rows])
     f = jnp.where(take[:, None], archive_f[best], state.f[rows])
     cv = jnp.where(take, jnp.zeros_like(g_best), state.cv[rows])
