@@ -71,7 +71,8 @@ from ur5jax.sweep import hybrid_trees, scene_reference_point
 @dataclasses.dataclass(frozen=True)
 class Variant:
     """name; method (of methods.METHODS); first population; refinement: "default" (the
-    configuration's), "first" (the first pass only) or None (plain MOEA/D)."""
+    configuration's), "first" (the first pass only: no boundary pass, no fast start) or None
+    (plain MOEA/D)."""
 
     name: str
     method: str
@@ -213,8 +214,8 @@ class Scene:
 
     def refinement(self, variant: Variant) -> HybridConfig | None:
         """The refinement settings of `variant` (None: no passes)."""
-        if variant.refinement == "first":  # no boundary pass within any run of this benchmark
-            return dataclasses.replace(self.cfg.hybrid, refine_every=10**9)
+        if variant.refinement == "first":  # no boundary pass within any run of this benchmark, no fast start
+            return dataclasses.replace(self.cfg.hybrid, refine_every=10**9, fast_start_steps=0)
         return self.cfg.hybrid if variant.refinement else None
 
     def cost(self, variant: Variant, generations: int) -> tuple[int, int]:

@@ -273,10 +273,13 @@ def test_fast_start_refines_a_copy_into_the_archive_and_boundary_passes_inject_i
     copy = one_pass(by_hand, toy, lower, upper, options, config, 6, fastest, jnp.asarray([0.3]))
     for name in ("x", "f"):     # the copy moved, and its row stays out of the population
         assert not np.array_equal(np.asarray(getattr(copy, name)), np.asarray(getattr(by_hand, name)))
-    by_hand = by_hand._replace(archive=copy.archive)
+    by_hand = by_hand._replace(archive=copy.archive, ideal=copy.ideal)
     for t in range(4):
         if t == 2:
-            by_hand = inject_archive(by_hand, fastest, options)
+            injected = inject_archive(by_hand, fastest, options)
+            # on this toy the archive's point wins there, so a loop that skipped the injection would differ
+            assert not np.array_equal(np.asarray(injected.x[fastest]), np.asarray(by_hand.x[fastest]))
+            by_hand = injected
             by_hand = one_pass(by_hand, toy, lower, upper, options, config, 3, boundary_subproblems(by_hand.weights),
                                jnp.asarray([0.3, 0.02]))
         by_hand, _ = optim.run(by_hand, toy, lower, upper, generations=1, options=options)

@@ -47,8 +47,8 @@ method's loop, MOEA/D generations (ur5jax.optim) with two kinds of pass:
   the front's ends.  benchmarks/methods.py measures both
   kinds of pass by leaving each out;
 - with `fast_start_steps` (the presets with N = 27), before generation 0 a copy of the
-  fastest subproblem takes that many steps, its visited points entering the archive
-  only, and every boundary pass first lets the fastest subproblem take the archive's
+  fastest subproblem takes that many steps, its visited points entering only the archive
+  and the ideal point, and every boundary pass first lets the fastest subproblem take the archive's
   best point for it where that is better under CDP (archive injection, `inject_archive`).
 Nothing here knows about robots: `evaluate` is any differentiable population evaluator
 x (P, n) -> (f (P, m), cv (P,)).
@@ -110,16 +110,18 @@ class HybridConfig:
     2 % of hypervolume on 9 of 10 seeds.
     fast_start_steps: 0 (off), or the steps of a pass before generation 0 on a copy of
     the first objective's boundary subproblem (the fastest path), at that objective's
-    extreme_step_size, whose visited points enter the archive only; every boundary pass
-    then first takes the archive's best point for that subproblem where it is better under
-    CDP (`inject_archive`).  At N = 27 the fast end's tree path, seeded too fast, loses its
+    extreme_step_size, whose visited points enter only the archive (and the ideal point);
+    every boundary pass then first takes the archive's best point for that subproblem
+    where it is better under CDP (`inject_archive`).  At N = 27 the fast end's tree path, seeded too fast, loses its
     shape to less violating children within 10 generations (README, the hybrid method);
     the copy keeps the tree's shape while its timing is refined.  Written into the
     population at generation 0 instead, the feasible fast path's children took over the
     still infeasible subproblems and the front shrank towards the fast end (thesis preset,
     seeds 0-9: hypervolume 4118 -> 4016, least energy 92.9 -> 101 J, fastest 1.428 ->
-    1.368 s); through the archive, from generation refine_every: 4077, 96.1 J, 1.370 s
-    (`config.HYBRID_N27` sets 300).
+    1.368 s); through the archive, from generation refine_every: 4077, 96.1 J, 1.370 s;
+    the copy left in the archive without injection: 4037, 98.6 J, 1.414 s (it stays where
+    its steps left it, while the injected one is refined by every boundary pass).
+    `config.HYBRID_N27` sets 300.
     constraint: one of CONSTRAINT_TREATMENTS.  penalty: rho, the weight of the violation
     (cv is O(1) for a clear violation, g spans about 1 across the front).
     step_size 0.05 rather than 0.02 (measured while it drove the boundary passes too):
@@ -359,10 +361,19 @@ def refine_state(state: moead.MOEADState, evaluate: Evaluate, lower: Array, uppe
 
 
 def inject_archive(state: moead.MOEADState, rows: Array, options: moead.MOEADOptions) -> moead.MOEADState:
-    """Each subproblem of `rows` ((k,) int32, distinct) takes the archive's best point
-    under its g (the replacement's normalisation) where that point is better under CDP
-    (Deb 2000; archive points are feasible) than its solution; archive injection.  While
-    the archive is empty nothing changes."""
+    """Archive injection: each subproblem of `rows` takes the archive's best point under
+    its g where that point is better than its solution under the replacement's comparison
+    (CDP, Deb 2000, at the epsilon level of the state's generation; archive points are
+    feasible).  While the archive is empty nothing changes.
+
+    Args:
+      state: a MOEA/D state (population, weights, ideal, archive).
+      rows: (k,) int32 distinct subproblems.
+      options: its MOEADOptions (decomposition, normalisation, epsilon level).
+
+    Returns:
+      The state with those rows' x, f, cv replaced where the archive's point won.
+    """
     scale = moead.normalisation(state, state.ideal, options)
     weights = state.weights[rows]                                               # (k, m)
     archive_f = state.archive.f.astype(state.f.dtype)                           # (C, m)
@@ -371,12 +382,15 @@ def inject_archive(state: moead.MOEADState, rows: Array, options: moead.MOEADOpt
     g_archive = jnp.where(state.archive.valid[None], g_archive, jnp.inf)
     best = jnp.argmin(g_archive, axis=1)                                        # (k,)
     g_own = moead.scalarise(state.f[rows], weights, state.ideal, scale, options.decomposition, options.theta)
-    g_best = jnp.take_along_axis(g_archive, best[:, None], axis=1)[:, 0]
-    take = state.archive.valid[best] & cdp.cdp_better(g_best, jnp.zeros_like(g_best), g_own, state.cv[rows])
-    # (k,) bool; an empty archive (nothing feasible yet) gives nothing, though an infeasible row loses to any point
+    epsilon = cdp.epsilon_schedule(state.epsilon_0, state.generation, options.epsilon_generations,
+                                   options.epsilon_exponent)
+    cv_own = cdp.epsilon_level(state.cv[rows], epsilon)
+    # an empty archive holds no point, though an infeasible row would lose to any under CDP
+    take = state.archive.valid[best] & cdp.cdp_better(jnp.min(g_archive, axis=1), jnp.zeros_like(cv_own), g_own,
+                                                      cv_own)                  # (k,) bool
     x = jnp.where(take[:, None], state.archive.x[best].astype(state.x.dtype), state.x[rows])
     f = jnp.where(take[:, None], archive_f[best], state.f[rows])
-    cv = jnp.where(take, jnp.zeros_like(g_best), state.cv[rows])
+    cv = jnp.where(take, jnp.zeros_like(cv_own), state.cv[rows])
     return state._replace(x=state.x.at[rows].set(x), f=state.f.at[rows].set(f), cv=state.cv.at[rows].set(cv))
 
 
@@ -414,10 +428,10 @@ def _run(state, start, arrays, static, lower, upper, generations, options, confi
 
     def first_pass(state):
         state = refine_state(state, evaluate, lower, upper, options, config, config.refine_steps)
-        if config.fast_start_steps:  # a copy of the fastest subproblem; only its archive is kept
+        if config.fast_start_steps:  # a copy of the fastest subproblem; only its archive and ideal are kept
             fast = refine_state(state, evaluate, lower, upper, options, config, config.fast_start_steps,
                                 boundary_subproblems(state.weights)[:1], jnp.asarray(config.extreme_step_size[:1]))
-            state = state._replace(archive=fast.archive)
+            state = state._replace(archive=fast.archive, ideal=fast.ideal)  # z*: every point evaluated
         return state
 
     def boundary_pass(state):
