@@ -47,9 +47,10 @@ method's loop, MOEA/D generations (ur5jax.optim) with two kinds of pass:
   the front's ends.  benchmarks/methods.py measures both
   kinds of pass by leaving each out;
 - with `fast_start_steps` (the presets with N = 27), before generation 0 a copy of the
-  fastest subproblem takes that many steps, its visited points entering only the archive
-  and the ideal point, and every boundary pass first lets the fastest subproblem take the archive's
-  best point for it where that is better under CDP (archive injection, `inject_archive`).
+  fastest subproblem takes that many steps, its visited points entering only the
+  archive and the ideal point, and every boundary pass first lets the fastest
+  subproblem take the archive's best point for it where that is better under CDP
+  (archive injection, `inject_archive`).
 Nothing here knows about robots: `evaluate` is any differentiable population evaluator
 x (P, n) -> (f (P, m), cv (P,)).
 """
@@ -112,16 +113,16 @@ class HybridConfig:
     the first objective's boundary subproblem (the fastest path), at that objective's
     extreme_step_size, whose visited points enter only the archive (and the ideal point);
     every boundary pass then first takes the archive's best point for that subproblem
-    where it is better under CDP (`inject_archive`).  At N = 27 the fast end's tree path, seeded too fast, loses its
-    shape to less violating children within 10 generations (README, the hybrid method);
-    the copy keeps the tree's shape while its timing is refined.  Written into the
-    population at generation 0 instead, the feasible fast path's children took over the
-    still infeasible subproblems and the front shrank towards the fast end (thesis preset,
-    seeds 0-9: hypervolume 4118 -> 4016, least energy 92.9 -> 101 J, fastest 1.428 ->
-    1.368 s); through the archive, from generation refine_every: 4077, 96.1 J, 1.370 s;
-    the copy left in the archive without injection: 4037, 98.6 J, 1.414 s (it stays where
-    its steps left it, while the injected one is refined by every boundary pass).
-    `config.HYBRID_N27` sets 300.
+    where it is better under CDP (`inject_archive`).  At N = 27 the fast end's tree
+    path, seeded too fast, loses its shape to less violating children within 10
+    generations (README, the hybrid method); the copy keeps the tree's shape while its
+    timing is refined.  Written into the population at generation 0 instead, the
+    feasible fast path's children took over the still infeasible subproblems and the
+    front shrank towards the fast end (thesis preset, seeds 0-9: hypervolume 4118 ->
+    4016, least energy 92.9 -> 101 J, fastest 1.428 -> 1.368 s); through the archive,
+    from generation refine_every: 4077, 96.1 J, 1.370 s; the copy left in the archive
+    without injection: 4037, 98.6 J, 1.414 s (it stays where its steps left it, while
+    the injected one is refined by every boundary pass).  `config.HYBRID_N27` sets 300.
     constraint: one of CONSTRAINT_TREATMENTS.  penalty: rho, the weight of the violation
     (cv is O(1) for a clear violation, g spans about 1 across the front).
     step_size 0.05 rather than 0.02 (measured while it drove the boundary passes too):
