@@ -325,6 +325,12 @@ def boundary_subproblems(weights: Array) -> Array:
     return jnp.argmax(weights, axis=0).astype(jnp.int32)
 
 
+def _epsilon(state: moead.MOEADState, options: moead.MOEADOptions) -> Array:
+    """The epsilon level of the state's generation (Takahama & Sakai 2006, `cdp.epsilon_schedule`)."""
+    return cdp.epsilon_schedule(state.epsilon_0, state.generation, options.epsilon_generations,
+                                options.epsilon_exponent)
+
+
 def refine_state(state: moead.MOEADState, evaluate: Evaluate, lower: Array, upper: Array,
                  options: moead.MOEADOptions, config: HybridConfig, steps: int, rows=None,
                  step_size=None) -> moead.MOEADState:
@@ -350,8 +356,7 @@ def refine_state(state: moead.MOEADState, evaluate: Evaluate, lower: Array, uppe
     def g(f):
         return moead.scalarise(f, weights, ideal, scale, options.decomposition, options.theta)
 
-    epsilon = cdp.epsilon_schedule(state.epsilon_0, state.generation, options.epsilon_generations,
-                                   options.epsilon_exponent)
+    epsilon = _epsilon(state, options)
     index = best_of(g(f), cdp.epsilon_level(cv, epsilon), g(visited.f), cdp.epsilon_level(visited.cv, epsilon))
     n, m = x.shape[1], f.shape[1]
     archive = optim.archive_update(state.archive, visited.x.reshape(-1, n), visited.f.reshape(-1, m),
@@ -378,19 +383,18 @@ def inject_archive(state: moead.MOEADState, rows: Array, options: moead.MOEADOpt
     scale = moead.normalisation(state, state.ideal, options)
     weights = state.weights[rows]                                               # (k, m)
     archive_f = state.archive.f.astype(state.f.dtype)                           # (C, m)
-    g_archive = moead.scalarise(archive_f[None], weights[:, None], state.ideal, scale, options.decomposition,
-                                options.theta)                                  # (k, C)
-    g_archive = jnp.where(state.archive.valid[None], g_archive, jnp.inf)
-    best = jnp.argmin(g_archive, axis=1)                                        # (k,)
+    g_archive = moead.scalarise(archive_f[:, None], weights[None], state.ideal, scale, options.decomposition,
+                                options.theta)                                  # (C, k)
     g_own = moead.scalarise(state.f[rows], weights, state.ideal, scale, options.decomposition, options.theta)
-    epsilon = cdp.epsilon_schedule(state.epsilon_0, state.generation, options.epsilon_generations,
-                                   options.epsilon_exponent)
-    cv_own = cdp.epsilon_level(state.cv[rows], epsilon)
-    # an empty archive holds no point, though an infeasible row would lose to any under CDP
-    take = state.archive.valid[best] & cdp.cdp_better(jnp.min(g_archive, axis=1), jnp.zeros_like(cv_own), g_own,
-                                                      cv_own)                  # (k,) bool
-    x = jnp.where(take[:, None], state.archive.x[best].astype(state.x.dtype), state.x[rows])
-    f = jnp.where(take[:, None], archive_f[best], state.f[rows])
+    cv_own = cdp.epsilon_level(state.cv[rows], _epsilon(state, options))        # (k,)
+    # entry 0 is the row's own solution (ties keep it), entries 1.. the archive's slots, empty ones masked out
+    index, _ = cdp.cdp_best_index(jnp.concatenate([g_own[None], g_archive]),
+                                  jnp.concatenate([cv_own[None], jnp.zeros_like(g_archive)]),
+                                  jnp.concatenate([jnp.ones((1, rows.shape[0]), bool),
+                                                   jnp.broadcast_to(state.archive.valid[:, None], g_archive.shape)]))
+    take, slot = index > 0, jnp.maximum(index - 1, 0)                          # (k,)
+    x = jnp.where(take[:, None], state.archive.x[slot].astype(state.x.dtype), state.x[rows])
+    f = jnp.where(take[:, None], archive_f[slot], state.f[rows])
     cv = jnp.where(take, jnp.zeros_like(cv_own), state.cv[rows])
     return state._replace(x=state.x.at[rows].set(x), f=state.f.at[rows].set(f), cv=state.cv.at[rows].set(cv))
 
