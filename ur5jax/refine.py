@@ -325,12 +325,6 @@ def boundary_subproblems(weights: Array) -> Array:
     return jnp.argmax(weights, axis=0).astype(jnp.int32)
 
 
-def _epsilon(state: moead.MOEADState, options: moead.MOEADOptions) -> Array:
-    """The epsilon level of the state's generation (Takahama & Sakai 2006, `cdp.epsilon_schedule`)."""
-    return cdp.epsilon_schedule(state.epsilon_0, state.generation, options.epsilon_generations,
-                                options.epsilon_exponent)
-
-
 def refine_state(state: moead.MOEADState, evaluate: Evaluate, lower: Array, upper: Array,
                  options: moead.MOEADOptions, config: HybridConfig, steps: int, rows=None,
                  step_size=None) -> moead.MOEADState:
@@ -356,7 +350,7 @@ def refine_state(state: moead.MOEADState, evaluate: Evaluate, lower: Array, uppe
     def g(f):
         return moead.scalarise(f, weights, ideal, scale, options.decomposition, options.theta)
 
-    epsilon = _epsilon(state, options)
+    epsilon = cdp.state_epsilon(state, options)
     index = best_of(g(f), cdp.epsilon_level(cv, epsilon), g(visited.f), cdp.epsilon_level(visited.cv, epsilon))
     n, m = x.shape[1], f.shape[1]
     archive = optim.archive_update(state.archive, visited.x.reshape(-1, n), visited.f.reshape(-1, m),
@@ -386,7 +380,7 @@ def inject_archive(state: moead.MOEADState, rows: Array, options: moead.MOEADOpt
     g_archive = moead.scalarise(archive_f[:, None], weights[None], state.ideal, scale, options.decomposition,
                                 options.theta)                                  # (C, k)
     g_own = moead.scalarise(state.f[rows], weights, state.ideal, scale, options.decomposition, options.theta)
-    cv_own = cdp.epsilon_level(state.cv[rows], _epsilon(state, options))        # (k,)
+    cv_own = cdp.epsilon_level(state.cv[rows], cdp.state_epsilon(state, options))  # (k,)
     # entry 0 is the row's own solution (ties keep it), entries 1.. the archive's slots, empty ones masked out
     index, _ = cdp.cdp_best_index(jnp.concatenate([g_own[None], g_archive]),
                                   jnp.concatenate([cv_own[None], jnp.zeros_like(g_archive)]),

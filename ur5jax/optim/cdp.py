@@ -158,6 +158,13 @@ def epsilon_schedule(epsilon_0: Array, generation: Array, generations, exponent)
                      epsilon_0 * jnp.clip(1.0 - progress, 0.0, 1.0) ** exponent, 0.0)
 
 
+def state_epsilon(state, options) -> Array:
+    """The epsilon level of an optimiser state's generation: `epsilon_schedule` of its
+    epsilon_0 and generation under the options' epsilon_generations and epsilon_exponent
+    (MOEA/D's and NSGA-II's step, hybrid's passes)."""
+    return epsilon_schedule(state.epsilon_0, state.generation, options.epsilon_generations, options.epsilon_exponent)
+
+
 def epsilon_level(cv: Array, epsilon: Array) -> Array:
     """The violation the epsilon-constrained comparison sees: 0 where cv <= epsilon."""
     return jnp.where(cv <= epsilon, jnp.zeros_like(cv), cv)

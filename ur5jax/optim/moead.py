@@ -50,7 +50,7 @@ from jax import Array
 from ur5jax import compiler
 from ur5jax.optim.archive import Archive, archive_init, archive_update, dominance_sweep_2d, dominated_pairwise
 from ur5jax.optim.cdp import (
-    cdp_better, epsilon_level, epsilon_schedule, initial_epsilon)
+    cdp_better, epsilon_level, initial_epsilon, state_epsilon)
 from ur5jax.optim.common import (
     Evaluate, check_numbers, draw_uniforms, evaluate_population, initial_population, make_run, number,
     random_index, reference_point_from, register_options)
@@ -594,8 +594,7 @@ def step(state: MOEADState, key: Array, evaluate: Evaluate, lower: Array, upper:
     g_children = g(f_children[:, None, :], state.weights[visits])             # (P child, K)
     g_current = g(state.f, state.weights)                                       # (P,)
     replacement = sequential_replacement if options.update == "sequential" else batched_replacement
-    epsilon = epsilon_schedule(state.epsilon_0, state.generation, options.epsilon_generations,
-                               options.epsilon_exponent)
+    epsilon = state_epsilon(state, options)
     source = replacement(g_current, epsilon_level(state.cv, epsilon), g_children,
                          epsilon_level(cv_children, epsilon), visits, first, options.nr)
     replaced = source >= 0                                                     # (P,) bool

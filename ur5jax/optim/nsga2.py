@@ -35,7 +35,7 @@ from jax import Array
 from ur5jax import compiler
 from ur5jax.optim.archive import Archive, archive_init, archive_update
 from ur5jax.optim.cdp import (
-    constrained_domination_matrix, epsilon_level, epsilon_schedule, initial_epsilon)
+    constrained_domination_matrix, epsilon_level, initial_epsilon, state_epsilon)
 from ur5jax.optim.common import (
     Evaluate, check_numbers, draw_uniforms, evaluate_population, initial_population, make_run, number,
     reference_point_from, register_options)
@@ -261,8 +261,7 @@ def step(state: NSGA2State, key: Array, evaluate: Evaluate, lower: Array, upper:
     x = jnp.concatenate([state.x, children])                                   # (2P, n)
     f = jnp.concatenate([state.f, f_children])                                 # (2P, m)
     cv = jnp.concatenate([state.cv, cv_children])                              # (2P,)
-    epsilon = epsilon_schedule(state.epsilon_0, state.generation, options.epsilon_generations,
-                               options.epsilon_exponent)
+    epsilon = state_epsilon(state, options)
     rank = pareto_ranks(constrained_domination_matrix(f, epsilon_level(cv, epsilon)), needed=population)
     crowding = crowding_distance(f, rank)
     survivors = jnp.lexsort((-crowding, rank))[:population]                    # (P,)
