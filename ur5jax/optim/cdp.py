@@ -159,10 +159,11 @@ def epsilon_schedule(epsilon_0: Array, generation: Array, generations, exponent)
 
 
 def state_epsilon(state, options) -> Array:
-    """The epsilon level of an optimiser state's generation: `epsilon_schedule` of its
-    epsilon_0 and generation under the options' epsilon_generations and epsilon_exponent
-    (MOEA/D's and NSGA-II's step, hybrid's passes)."""
-    return epsilon_schedule(state.epsilon_0, state.generation, options.epsilon_generations, options.epsilon_exponent)
+    """The epsilon level of an optimiser state's generation (Takahama & Sakai 2006):
+    `epsilon_schedule` of its epsilon_0 and generation under the options'
+    epsilon_generations and epsilon_exponent (MOEA/D's and NSGA-II's step, hybrid's passes)."""
+    return epsilon_schedule(state.epsilon_0, state.generation, options.epsilon_generations,
+                            options.epsilon_exponent)
 
 
 def epsilon_level(cv: Array, epsilon: Array) -> Array:
