@@ -377,9 +377,12 @@ def inject_archive(state: moead.MOEADState, rows: Array, options: moead.MOEADOpt
     scale = moead.normalisation(state, state.ideal, options)
     weights = state.weights[rows]                                               # (k, m)
     archive_f = state.archive.f.astype(state.f.dtype)                           # (C, m)
-    g_archive = moead.scalarise(archive_f[:, None], weights[None], state.ideal, scale, options.decomposition,
-                                options.theta)                                  # (C, k)
-    g_own = moead.scalarise(state.f[rows], weights, state.ideal, scale, options.decomposition, options.theta)
+
+    def g(f):
+        return moead.scalarise(f, weights, state.ideal, scale, options.decomposition, options.theta)
+
+    g_archive = g(archive_f[:, None])                                           # (C, k)
+    g_own = g(state.f[rows])                                                    # (k,)
     cv_own = cdp.epsilon_level(state.cv[rows], cdp.state_epsilon(state, options))  # (k,)
     # entry 0 is the row's own solution (ties keep it), entries 1.. the archive's slots, empty ones masked out
     index, _ = cdp.cdp_best_index(jnp.concatenate([g_own[None], g_archive]),
@@ -424,20 +427,21 @@ def run(state: moead.MOEADState, start, evaluate: Evaluate, lower, upper, *, gen
 def _run(state, start, arrays, static, lower, upper, generations, options, config):
     evaluate = join_problem(arrays, static)
     lower, upper = as_bounds(lower, upper)
+    ends = boundary_subproblems(state.weights)  # the weights never change; ends[:1] is the fastest path's
+    end_rates = jnp.asarray(config.extreme_step_size)
 
     def first_pass(state):
         state = refine_state(state, evaluate, lower, upper, options, config, config.refine_steps)
         if config.fast_start_steps:  # a copy of the fastest subproblem; only its archive and ideal are kept
             fast = refine_state(state, evaluate, lower, upper, options, config, config.fast_start_steps,
-                                boundary_subproblems(state.weights)[:1], jnp.asarray(config.extreme_step_size[:1]))
+                                ends[:1], end_rates[:1])
             state = state._replace(archive=fast.archive, ideal=fast.ideal)  # z*: every point evaluated
         return state
 
     def boundary_pass(state):
         if config.fast_start_steps:
-            state = inject_archive(state, boundary_subproblems(state.weights)[:1], options)
-        return refine_state(state, evaluate, lower, upper, options, config, config.extreme_steps,
-                            boundary_subproblems(state.weights), jnp.asarray(config.extreme_step_size))
+            state = inject_archive(state, ends[:1], options)
+        return refine_state(state, evaluate, lower, upper, options, config, config.extreme_steps, ends, end_rates)
 
     def one_generation(state, t):
         state = jax.lax.cond(t == 0, first_pass, lambda s: s, state)
