@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import time
 
 import jax
@@ -40,3 +41,15 @@ def print_table(title: str, header: list[str], rows: list[list]) -> None:
         print("| " + " | ".join(c.ljust(w) for c, w in zip(row, widths)) + " |")
         if k == 0:
             print("|" + "|".join("-" * (w + 2) for w in widths) + "|")
+
+
+class OneLineParser(argparse.ArgumentParser):
+    """argparse whose errors are one line (`name: error: ...`) and exit status 2, like the
+    sweep's bad input."""
+
+    def __init__(self, name: str, **kwargs):
+        super().__init__(**kwargs)
+        self.name = name
+
+    def error(self, message):
+        self.exit(2, f"{self.name}: error: {message}\n")

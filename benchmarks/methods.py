@@ -36,7 +36,16 @@ and a figure of the four methods' fronts per scene (median-hypervolume seed, equ
 evaluations).
 
     python -m benchmarks.methods [--full] [--scenes thesis,shelf,narrow_gap] [--seeds 5]
-                                 [--generations G] [--figure docs/methods_fronts.png] [--json FILE]
+                                 [--generations G] [--variants NAMES] [--figure docs/methods_fronts.png]
+                                 [--json FILE [--resume]]
+
+--json writes every run after it ends; --resume keeps the runs a file already holds (same
+settings, same device: the file says which) and runs only the rest, so that a machine
+whose commands are cut off after a few minutes (a scene at the thesis size takes longer
+than one such command) finishes the benchmark over several commands; --variants limits a
+command to some variants (an equal-wall-time run also needs direct's equal-evaluations
+run, which then runs first).  The targets are printed for each scene and budget whose
+variants have all run, the figure for the scenes whose four methods have.
 
 The default is the reduced size for a CPU (preset quick: P = 40, N = 8, K = 4; G = 500,
 16 HRRT trees per seed); --full is the thesis size (preset thesis: P = 50, G = 2000,
@@ -45,9 +54,9 @@ N = 27, K = 8, 64 trees) for a GPU.
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import json
+import os
 import time
 from pathlib import Path
 
@@ -55,7 +64,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from benchmarks.common import device_name, precision, print_table
+from benchmarks.common import OneLineParser, device_name, precision, print_table
 from ur5jax import compiler, hrrt, methods, optim
 from ur5jax import config as config_lib
 from ur5jax.metrics import hypervolume
@@ -65,7 +74,7 @@ from ur5jax.refine import run as run_hybrid
 from ur5jax.report import COLOURS
 from ur5jax.robot import load_robot
 from ur5jax.scene import get_scene
-from ur5jax.sweep import hybrid_trees, scene_reference_point
+from ur5jax.sweep import hybrid_trees, scene_reference_point, use_compile_cache
 
 
 @dataclasses.dataclass(frozen=True)
@@ -265,6 +274,75 @@ def _row(scene: str, budget: str, record: dict, ratio: float) -> list:
             f"{100 * min(record['feasible_share']):.0f}%"]
 
 
+EVALUATIONS, WALL = "equal evaluations", "equal wall time"
+DIRECT = next(v for v in THESIS if v.name == "direct")
+
+
+def select_variants(spec: str | None) -> list[Variant]:
+    """The variants named in `spec` (comma-separated, as printed; None or "": all), in VARIANTS' order."""
+    if not spec:
+        return list(VARIANTS)
+    names = [name.strip() for name in spec.split(",")]
+    known = [v.name for v in VARIANTS]
+    for name in names:
+        if name not in known:
+            raise ValueError(f"unknown variant {name!r}; choose from {', '.join(known)}")
+    return [v for v in VARIANTS if v.name in names]
+
+
+def pending(selected: list[Variant], scene_records: dict) -> tuple[list[Variant], list[Variant]]:
+    """(equal-evaluations, equal-wall-time) runs of one scene still to do: the selected
+    variants that `scene_records` ({budget: {variant: record}}) lacks, with direct's
+    equal-evaluations run first when a wall-time run needs its W and it is missing."""
+    done_evals, done_wall = scene_records.get(EVALUATIONS, {}), scene_records.get(WALL, {})
+    evals = [v for v in selected if v.name not in done_evals]
+    wall = [v for v in selected if v.name not in done_wall]
+    if wall and DIRECT.name not in done_evals and DIRECT not in evals:
+        evals.insert(0, DIRECT)
+    return evals, wall
+
+
+def load_runs(path: str, settings: dict) -> tuple[dict, dict]:
+    """(records {(scene, budget): {variant: record}}, per-scene measurements) of an earlier
+    run's JSON, refused (ValueError, one line) unless it was written with the same
+    `settings` (preset, generations, trees, seeds, hybrid settings, device, precision):
+    equal wall time compares only runs of one machine."""
+    try:
+        with open(path) as handle:
+            data = json.load(handle)
+    except (OSError, ValueError) as err:
+        raise ValueError(f"--resume: cannot read {path}: {err}") from None
+    if "scenes" not in data:
+        raise ValueError(f"--resume: {path} has no per-scene measurements (written before --resume existed)")
+    for key, value in json.loads(json.dumps(settings)).items():
+        if data.get(key) != value:
+            raise ValueError(f"--resume: {path} was written with {key} {data.get(key)!r}, this run has {value!r}; "
+                             "give another --json")
+    records = {}
+    for run in data["runs"]:
+        run = dict(run)
+        records.setdefault((run.pop("scene"), run.pop("budget")), {})[run["variant"]] = run
+    return records, data["scenes"]
+
+
+def scene_rows(name: str, records: dict, info: dict) -> list[list]:
+    """The table's rows of one scene, its variants in VARIANTS' order."""
+    rows = []
+    for budget in (EVALUATIONS, WALL):
+        label = "evaluations" if budget == EVALUATIONS else f"wall {info.get('wall_budget', float('nan')):.1f} s"
+        by_variant = records.get((name, budget), {})
+        rows += [_row(name, label, by_variant[v.name], info["ratio"]) for v in VARIANTS if v.name in by_variant]
+    return rows
+
+
+def scene_note(name: str, records: dict, info: dict) -> str:
+    hybrid = records.get((name, EVALUATIONS), {}).get("hybrid")
+    return (f"{name}: r = {info['ratio']:.1f} (value-and-gradient / evaluation of {info['rows']} paths), "
+            + (f"hybrid {hybrid['generations']} generations at equal evaluations, " if hybrid else "")
+            + (f"W = {info['wall_budget']:.1f} s, " if "wall_budget" in info else "")
+            + f"HRRT plan {info['plan_s']:.1f} s (trees {info['trees_s']:.1f} s), compile {info['compile_s']:.0f} s")
+
+
 def targets(records: dict) -> list[list]:
     """The issue's targets per scene and budget: hybrid's median hypervolume above each
     thesis method's, its fastest path no slower than two_layer's, its least energy no
@@ -323,17 +401,33 @@ def plot_fronts(records: dict, scenes: list[str], path: Path) -> None:
 
 
 def main(argv=None):
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = OneLineParser("benchmarks.methods", description=__doc__.splitlines()[0])
     parser.add_argument("--full", action="store_true", help="the thesis size (preset thesis), for a GPU")
     parser.add_argument("--scenes", default="thesis,shelf,narrow_gap")
     parser.add_argument("--seeds", type=int, default=5)
     parser.add_argument("--generations", type=int, help="G (default 500, with --full 2000)")
     parser.add_argument("--trees", type=int, help="HRRT trees per seed (default 16, with --full 64)")
+    parser.add_argument("--variants", help="comma-separated variants to run (default all: "
+                        + ", ".join(v.name for v in VARIANTS) + ")")
     parser.add_argument("--figure", default="docs/methods_fronts.png")
-    parser.add_argument("--json", help="also write every run (fronts included) to this JSON file")
+    parser.add_argument("--json", help="also write every run (fronts included) to this JSON file, after each run")
+    parser.add_argument("--resume", action="store_true", help="keep the runs already in --json (same settings "
+                        "and device) and run only the missing ones")
+    parser.add_argument("--compile-cache", metavar="DIR", help="JAX's persistent compilation cache, as the "
+                        "sweep's (default ~/.cache/ur5jax/jax; 'off')")
     args = parser.parse_args(argv)
+    if args.resume and not args.json:
+        parser.error("--resume needs --json FILE")
+    for flag, value in (("--seeds", args.seeds), ("--generations", args.generations), ("--trees", args.trees)):
+        if value is not None and value < 1:
+            parser.error(f"{flag} must be a positive integer, got {value}")
+    try:
+        selected = select_variants(args.variants)
+    except ValueError as err:
+        parser.error(str(err))
     from tqdm import tqdm
 
+    use_compile_cache(args.compile_cache)
     preset = "thesis" if args.full else "quick"
     generations = args.generations or (2000 if args.full else 500)
     trees = args.trees or (64 if args.full else 16)
@@ -341,63 +435,84 @@ def main(argv=None):
                                           str(generations), "--planner_trees", str(trees)])
     robot = load_robot()
     scenes = args.scenes.split(",")
-    records, rows, notes = {}, [], []
-    with tqdm(total=len(scenes) * 2 * len(VARIANTS), desc="benchmarks.methods", unit="run") as bar:
+    for name in scenes:
+        try:
+            get_scene(robot, name)
+        except ValueError as err:
+            parser.error(f"--scenes: {str(err).splitlines()[0]}")
+    settings = {"preset": preset, "generations": cfg.generations, "trees": trees, "seeds": list(cfg.seeds),
+                "hybrid": dataclasses.asdict(cfg.hybrid), "device": device_name(), "precision": precision()}
+    records, measured = {}, {}
+    if args.resume and Path(args.json).exists():
+        try:
+            records, measured = load_runs(args.json, settings)
+        except ValueError as err:
+            parser.error(str(err))
+    todo = {name: pending(selected, {b: records.get((name, b), {}) for b in (EVALUATIONS, WALL)}) for name in scenes}
+    with tqdm(total=sum(len(e) + len(w) for e, w in todo.values()), desc="benchmarks.methods", unit="run") as bar:
         for name in scenes:
+            evals, wall = todo[name]
+            if not evals and not wall:
+                continue
             scene = Scene(robot, name, cfg)
-            sample = scene.compile(HYBRID)[0](scene.init_keys, scene.trees).reshape(-1, scene.methods["hybrid"].encoding.n_variables)
-            ratio = gradient_cost_ratio(scene.methods["hybrid"], sample)
-            equal_evals, equal_wall = {}, {}
-            for variant in VARIANTS:
-                bar.set_postfix_str(f"{name}: {variant.name}, equal evaluations")
-                equal_evals[variant.name] = scene.run(variant, equal_evaluations(scene, variant, ratio))
-                bar.update(1)
-            budget = equal_evals["direct"]["wall_s"]
-            for variant in VARIANTS:
-                bar.set_postfix_str(f"{name}: {variant.name}, equal wall time")
-                equal_wall[variant.name] = scene.run(variant, seconds=budget)
-                bar.update(1)
-            records[(name, "equal evaluations")] = equal_evals
-            records[(name, "equal wall time")] = equal_wall
-            scene_rows = []
-            for budget_name, by_variant in ((f"evaluations", equal_evals), (f"wall {budget:.1f} s", equal_wall)):
-                scene_rows += [_row(name, budget_name, r, ratio) for r in by_variant.values()]
-            rows += scene_rows
-            notes.append(f"{name}: r = {ratio:.1f} (value-and-gradient / evaluation of {sample.shape[0]} paths), "
-                         f"hybrid {equal_evals['hybrid']['generations']} generations at equal evaluations, "
-                         f"W = {budget:.1f} s, HRRT plan {scene.plan_s:.1f} s (trees {scene.trees_s:.1f} s), "
-                         f"compile {scene.compile_s:.0f} s")
-            # each scene's rows as it finishes (and the JSON so far), so that a time limit keeps the finished scenes
-            print_table(f"{name}, as it finished", HEADER, scene_rows)
-            print(notes[-1])
-            if args.json:
-                write_json(args.json, preset, cfg, trees, notes, records)
+            info = measured.setdefault(name, {"compile_s": 0.0})
+            if "ratio" not in info:  # once per scene, kept by --resume so that the budgets stay the same
+                sample = scene.compile(HYBRID)[0](scene.init_keys, scene.trees)
+                sample = sample.reshape(-1, scene.methods["hybrid"].encoding.n_variables)
+                info.update(ratio=gradient_cost_ratio(scene.methods["hybrid"], sample), rows=sample.shape[0])
+            info.update(plan_s=scene.plan_s, trees_s=scene.trees_s)
+            for budget, variants in ((EVALUATIONS, evals), (WALL, wall)):
+                if budget == WALL and variants:
+                    info["wall_budget"] = records[(name, EVALUATIONS)][DIRECT.name]["wall_s"]
+                for variant in variants:
+                    bar.set_postfix_str(f"{name}: {variant.name}, {budget}")
+                    record = scene.run(variant, equal_evaluations(scene, variant, info["ratio"]))  \
+                        if budget == EVALUATIONS else scene.run(variant, seconds=info["wall_budget"])
+                    records.setdefault((name, budget), {})[variant.name] = record
+                    info["compile_s"] += scene.compile_s
+                    scene.compile_s = 0.0
+                    if args.json:  # after every run, so that a time limit keeps the finished ones
+                        write_json(args.json, settings, measured, records)
+                    bar.update(1)
+            print_table(f"{name}, as it finished", HEADER, scene_rows(name, records, info))
+            print(scene_note(name, records, info))
 
+    shown = [name for name in scenes if name in measured]
     print_table(f"{len(cfg.seeds)} seeds per scene, preset {preset} (P = {cfg.population}, G = {cfg.generations}, "
                 f"N = {cfg.n_waypoints}, K = {cfg.problem.samples_per_segment}, {trees} HRRT trees), hybrid "
                 f"{cfg.hybrid.refine_steps} steps of {cfg.hybrid.step_size} on all subproblems first, "
                 f"{cfg.hybrid.extreme_steps} on the boundary ones every {cfg.hybrid.refine_every} generations, "
                 f"{cfg.hybrid.constraint}; jax {jax.__version__} on {device_name()}, {precision()}",
-                HEADER, rows)
-    for note in notes:
-        print(note)
-    print_table("Targets (medians over seeds)", ["scene", "budget", "HV above the thesis methods",
-                                                  "fastest <= two_layer", "least energy <= incremental",
-                                                  "all feasible", "best ablation's HV"], targets(records))
-    plot_fronts(records, scenes, Path(args.figure))
-    print(f"figure: {args.figure}")
-    if args.json:
-        write_json(args.json, preset, cfg, trees, notes, records)
+                HEADER, [row for name in shown for row in scene_rows(name, records, measured[name])])
+    for name in shown:
+        print(scene_note(name, records, measured[name]))
+    complete = {key: by_variant for key, by_variant in records.items()
+                if key[0] in shown and all(v.name in by_variant for v in VARIANTS)}
+    missing = [f"{s}, {b}" for s in shown for b in (EVALUATIONS, WALL) if (s, b) not in complete]
+    if complete:
+        print_table("Targets (medians over seeds)", ["scene", "budget", "HV above the thesis methods",
+                                                      "fastest <= two_layer", "least energy <= incremental",
+                                                      "all feasible", "best ablation's HV"], targets(complete))
+    if missing:
+        print(f"no targets for {'; '.join(missing)}: not every variant has run (--resume runs the rest)")
+    drawn = [s for s in shown if all(m in records.get((s, EVALUATIONS), {}) for m in config_lib.ALL_METHODS)]
+    if drawn:
+        plot_fronts(records, drawn, Path(args.figure))
+        print(f"figure: {args.figure}" + (f" ({', '.join(drawn)}; the other scenes lack a method)"
+                                          if len(drawn) < len(shown) else ""))
 
 
-def write_json(path: str, preset: str, cfg: config_lib.SweepConfig, trees: int, notes: list, records: dict) -> None:
-    """Every run so far (fronts included), with the settings and the device."""
-    with open(path, "w") as handle:
-        json.dump({"preset": preset, "generations": cfg.generations, "trees": trees, "seeds": list(cfg.seeds),
-                   "hybrid": dataclasses.asdict(cfg.hybrid), "device": device_name(), "precision": precision(),
-                   "notes": notes,
+def write_json(path: str, settings: dict, measured: dict, records: dict) -> None:
+    """Every run so far (fronts included), with the settings, the device and each scene's
+    measurements (r, W, planning and compile seconds); written to a temporary file and
+    renamed, so that a run stopped while writing leaves the previous file whole."""
+    temporary = f"{path}.tmp"
+    with open(temporary, "w") as handle:
+        json.dump({**settings, "scenes": measured,
+                   "notes": [scene_note(name, records, info) for name, info in measured.items()],
                    "runs": [{"scene": s, "budget": b, **r} for (s, b), rs in records.items() for r in rs.values()]},
                   handle)
+    os.replace(temporary, path)
 
 
 if __name__ == "__main__":

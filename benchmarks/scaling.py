@@ -22,7 +22,6 @@ whose sweep did not shard over all its devices stops the benchmark.
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import os
@@ -31,7 +30,7 @@ import sys
 import time
 from pathlib import Path
 
-from benchmarks.common import print_table
+from benchmarks.common import OneLineParser, print_table
 from ur5jax import config as config_lib
 
 
@@ -95,13 +94,8 @@ def run_one(n: int, seeds: int, platform: str, args, extra: list[str]) -> dict:
     }
 
 
-class _Parser(argparse.ArgumentParser):
-    def error(self, message):  # one line and exit status 2, like the sweep's bad input
-        self.exit(2, f"benchmarks.scaling: error: {message}\n")
-
-
 def main() -> None:
-    parser = _Parser(description=__doc__.splitlines()[0])
+    parser = OneLineParser("benchmarks.scaling", description=__doc__.splitlines()[0])
     parser.add_argument("--devices", default="", help="comma-separated counts (default 1, 2, 4, ... up to all)")
     parser.add_argument("--preset", default="large")
     parser.add_argument("--generations", type=int, default=200)

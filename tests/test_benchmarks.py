@@ -1,10 +1,11 @@
-"""benchmarks.fronts' choice of algorithm families (its tables are measured, not tested)."""
+"""benchmarks.fronts' choice of algorithm families and benchmarks.methods' split into resumable
+commands (their tables are measured, not tested)."""
 
 import json
 
 import pytest
 
-from benchmarks import fronts
+from benchmarks import fronts, methods
 
 
 def test_fronts_runs_only_the_chosen_family(tmp_path, capsys):
@@ -22,3 +23,53 @@ def test_fronts_refuses_an_unknown_family(capsys):
     with pytest.raises(SystemExit) as exit_info:
         fronts.main(["--algorithms", "nsga2,pso"])
     assert exit_info.value.code == 2 and "--algorithms takes moead and/or nsga2" in capsys.readouterr().err
+
+
+def _record(variant, wall_s=1.0):
+    return dict(variant=variant, generations=10, forward=440, gradient=0, wall_s=wall_s, hypervolume=[1.0, 2.0],
+                fastest=[1.5, float("inf")], least_energy=[20.0, float("inf")], feasible_share=[1.0, 0.5],
+                fronts=[[[1.5, 20.0]], []], setup_s=0.0, first_s=0.1, chunk_s=0.1)
+
+
+def test_methods_runs_only_what_a_resumed_file_lacks():
+    names = [v.name for v in methods.select_variants("hybrid, direct")]
+    assert names == ["direct", "hybrid"]  # VARIANTS' order, whatever the order given
+    with pytest.raises(ValueError, match="unknown variant 'hybrid -tree'"):
+        methods.select_variants("hybrid -tree")
+    hybrid = methods.select_variants("hybrid")
+    # nothing done: the wall-time run needs W, so direct's equal-evaluations run comes first
+    evals, wall = methods.pending(hybrid, {})
+    assert [v.name for v in evals] == ["direct", "hybrid"] and [v.name for v in wall] == ["hybrid"]
+    done = {methods.EVALUATIONS: {"direct": _record("direct"), "hybrid": _record("hybrid")}}
+    evals, wall = methods.pending(hybrid, done)
+    assert evals == [] and [v.name for v in wall] == ["hybrid"]
+    assert methods.pending(hybrid, {**done, methods.WALL: {"hybrid": _record("hybrid")}}) == ([], [])
+
+
+def test_methods_json_resumes_only_with_the_same_settings(tmp_path):
+    path = str(tmp_path / "methods.json")
+    settings = {"preset": "quick", "generations": 10, "trees": 2, "seeds": [0, 1],
+                "hybrid": {"extreme_step_size": (0.01, 0.05)}, "device": "cpu:cpu", "precision": "float32"}
+    measured = {"thesis": {"compile_s": 3.0, "ratio": 4.5, "rows": 80, "plan_s": 0.1, "trees_s": 0.2,
+                           "wall_budget": 2.5}}
+    records = {("thesis", methods.EVALUATIONS): {"direct": _record("direct", 2.5)},
+               ("thesis", methods.WALL): {"direct": _record("direct", 2.4)}}
+    methods.write_json(path, settings, measured, records)
+    assert not (tmp_path / "methods.json.tmp").exists()
+    loaded, loaded_measured = methods.load_runs(path, settings)  # tuples come back from JSON as lists
+    assert loaded == records and loaded_measured == measured
+    assert methods.scene_rows("thesis", loaded, loaded_measured["thesis"])[1][1] == "wall 2.5 s"
+    with pytest.raises(ValueError, match="written with device 'cpu:cpu', this run has 'gpu:NVIDIA H200'"):
+        methods.load_runs(path, {**settings, "device": "gpu:NVIDIA H200"})
+    with pytest.raises(ValueError, match="written with seeds"):
+        methods.load_runs(path, {**settings, "seeds": [0, 1, 2]})
+
+
+def test_methods_refuses_bad_input_in_one_line(capsys):
+    for argv, message in ((["--resume"], "--resume needs --json FILE"),
+                          (["--variants", "hybrid,pso"], "unknown variant 'pso'"),
+                          (["--seeds", "0"], "--seeds must be a positive integer")):
+        with pytest.raises(SystemExit) as exit_info:
+            methods.main(argv)
+        err = capsys.readouterr().err
+        assert exit_info.value.code == 2 and message in err and err.count("\n") == 1, err

@@ -553,7 +553,7 @@ def test_compile_cache_flag_sets_jax_persistent_cache(monkeypatch, tmp_path):
     assert sweep_module.compile_cache_folder(None, None) == str(sweep_module.DEFAULT_COMPILE_CACHE)
     calls = []
     monkeypatch.setattr(sweep_module.jax.config, "update", lambda name, value: calls.append((name, value)))
-    sweep_module._use_compile_cache("off")
+    sweep_module.use_compile_cache("off")
     assert calls == []
-    sweep_module._use_compile_cache(str(tmp_path))
+    sweep_module.use_compile_cache(str(tmp_path))
     assert ("jax_compilation_cache_dir", str(tmp_path)) in calls

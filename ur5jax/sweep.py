@@ -106,7 +106,7 @@ def _parse(argv):
 DEFAULT_COMPILE_CACHE = Path.home() / ".cache" / "ur5jax" / "jax"
 
 
-def _use_compile_cache(folder: str | None) -> None:
+def use_compile_cache(folder: str | None) -> None:
     """Turn on JAX's persistent compilation cache, so a rerun, a resume or another sweep of
     the same shapes loads its programs instead of compiling them (on the 2-core CPU the
     evaluator's first call: 2.7 s compiling, 0.8 s from the cache).  `folder` 'off' leaves
@@ -149,7 +149,7 @@ def prepare(argv) -> Prepared:
     """Parse, build and validate everything; raise SweepError with one line."""
     args, rest = _parse(argv)
     _start_distributed(args)
-    _use_compile_cache(args.compile_cache)
+    use_compile_cache(args.compile_cache)
     try:
         cfg = config_lib.build(args.preset, args.config, rest)
         robot = load_robot(cfg.robot or None)
