@@ -36,15 +36,15 @@ and a figure of the four methods' fronts per scene (median-hypervolume seed, equ
 evaluations).
 
     python -m benchmarks.methods [--full] [--scenes thesis,shelf,narrow_gap] [--seeds 5]
-                                 [--generations G] [--variants NAMES] [--figure docs/methods_fronts.png]
-                                 [--json FILE [--resume]]
+                                 [--generations G] [--variants NAMES] [--budgets evaluations,wall]
+                                 [--figure docs/methods_fronts.png] [--json FILE [--resume]]
 
 --json writes every run after it ends; --resume keeps the runs a file already holds (same
 settings, same device: the file says which) and runs only the rest, so that a machine
 whose commands are cut off after a few minutes (a scene at the thesis size takes longer
 than one such command) finishes the benchmark over several commands; --variants limits a
-command to some variants (an equal-wall-time run also needs direct's equal-evaluations
-run, which then runs first).  The targets are printed for each scene and budget whose
+command to some variants and --budgets to one budget (an equal-wall-time run also needs
+direct's equal-evaluations run, which then runs first).  The targets are printed for each scene and budget whose
 variants have all run, the figure for the scenes whose four methods have.
 
 The default is the reduced size for a CPU (preset quick: P = 40, N = 8, K = 4; G = 500,
@@ -290,13 +290,15 @@ def select_variants(spec: str | None) -> list[Variant]:
     return [v for v in VARIANTS if v.name in names]
 
 
-def pending(selected: list[Variant], scene_records: dict) -> tuple[list[Variant], list[Variant]]:
+def pending(selected: list[Variant], scene_records: dict,
+            budgets: tuple[str, ...] = (EVALUATIONS, WALL)) -> tuple[list[Variant], list[Variant]]:
     """(equal-evaluations, equal-wall-time) runs of one scene still to do: the selected
-    variants that `scene_records` ({budget: {variant: record}}) lacks, with direct's
-    equal-evaluations run first when a wall-time run needs its W and it is missing."""
+    variants that `scene_records` ({budget: {variant: record}}) lacks, in the chosen
+    `budgets`, with direct's equal-evaluations run first when a wall-time run needs its W
+    and it is missing."""
     done_evals, done_wall = scene_records.get(EVALUATIONS, {}), scene_records.get(WALL, {})
-    evals = [v for v in selected if v.name not in done_evals]
-    wall = [v for v in selected if v.name not in done_wall]
+    evals = [v for v in selected if v.name not in done_evals] if EVALUATIONS in budgets else []
+    wall = [v for v in selected if v.name not in done_wall] if WALL in budgets else []
     if wall and DIRECT.name not in done_evals and DIRECT not in evals:
         evals.insert(0, DIRECT)
     return evals, wall
@@ -409,6 +411,7 @@ def main(argv=None):
     parser.add_argument("--trees", type=int, help="HRRT trees per seed (default 16, with --full 64)")
     parser.add_argument("--variants", help="comma-separated variants to run (default all: "
                         + ", ".join(v.name for v in VARIANTS) + ")")
+    parser.add_argument("--budgets", default="evaluations,wall", help="evaluations and/or wall (default both)")
     parser.add_argument("--figure", default="docs/methods_fronts.png")
     parser.add_argument("--json", help="also write every run (fronts included) to this JSON file, after each run")
     parser.add_argument("--resume", action="store_true", help="keep the runs already in --json (same settings "
@@ -425,6 +428,11 @@ def main(argv=None):
         selected = select_variants(args.variants)
     except ValueError as err:
         parser.error(str(err))
+    names = {"evaluations": EVALUATIONS, "wall": WALL}
+    given = [b.strip() for b in args.budgets.split(",")]
+    if not given or any(b not in names for b in given):
+        parser.error(f"--budgets takes evaluations and/or wall, got {args.budgets!r}")
+    budgets = tuple(names[b] for b in given)
     from tqdm import tqdm
 
     use_compile_cache(args.compile_cache)
@@ -448,7 +456,8 @@ def main(argv=None):
             records, measured = load_runs(args.json, settings)
         except ValueError as err:
             parser.error(str(err))
-    todo = {name: pending(selected, {b: records.get((name, b), {}) for b in (EVALUATIONS, WALL)}) for name in scenes}
+    todo = {name: pending(selected, {b: records.get((name, b), {}) for b in (EVALUATIONS, WALL)}, budgets)
+            for name in scenes}
     with tqdm(total=sum(len(e) + len(w) for e, w in todo.values()), desc="benchmarks.methods", unit="run") as bar:
         for name in scenes:
             evals, wall = todo[name]

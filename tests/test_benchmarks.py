@@ -44,6 +44,11 @@ def test_methods_runs_only_what_a_resumed_file_lacks():
     evals, wall = methods.pending(hybrid, done)
     assert evals == [] and [v.name for v in wall] == ["hybrid"]
     assert methods.pending(hybrid, {**done, methods.WALL: {"hybrid": _record("hybrid")}}) == ([], [])
+    # one budget at a time: the evaluations alone; the wall time alone still needs W
+    assert [v.name for v in methods.pending(hybrid, {}, (methods.EVALUATIONS,))[0]] == ["hybrid"]
+    assert methods.pending(hybrid, {}, (methods.EVALUATIONS,))[1] == []
+    evals, wall = methods.pending(hybrid, {}, (methods.WALL,))
+    assert [v.name for v in evals] == ["direct"] and [v.name for v in wall] == ["hybrid"]
 
 
 def test_methods_json_resumes_only_with_the_same_settings(tmp_path):
@@ -68,7 +73,8 @@ def test_methods_json_resumes_only_with_the_same_settings(tmp_path):
 def test_methods_refuses_bad_input_in_one_line(capsys):
     for argv, message in ((["--resume"], "--resume needs --json FILE"),
                           (["--variants", "hybrid,pso"], "unknown variant 'pso'"),
-                          (["--seeds", "0"], "--seeds must be a positive integer")):
+                          (["--seeds", "0"], "--seeds must be a positive integer"),
+                          (["--budgets", "evaluations,time"], "--budgets takes evaluations and/or wall")):
         with pytest.raises(SystemExit) as exit_info:
             methods.main(argv)
         err = capsys.readouterr().err
