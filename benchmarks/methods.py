@@ -44,8 +44,9 @@ settings, same device: the file says which) and runs only the rest, so that a ma
 whose commands are cut off after a few minutes (a scene at the thesis size takes longer
 than one such command) finishes the benchmark over several commands; --variants limits a
 command to some variants and --budgets to one budget (an equal-wall-time run also needs
-direct's equal-evaluations run, which then runs first).  The targets are printed for each scene and budget whose
-variants have all run, the figure for the scenes whose four methods have.
+direct's equal-evaluations run, which then runs first).  The targets are printed for each
+scene and budget whose four methods have run (the ablations' column where they have
+too), the figure for the scenes whose four methods have run at equal evaluations.
 
 The default is the reduced size for a CPU (preset quick: P = 40, N = 8, K = 4; G = 500,
 16 HRRT trees per seed); --full is the thesis size (preset thesis: P = 50, G = 2000,
@@ -346,17 +347,18 @@ def scene_note(name: str, records: dict, info: dict) -> str:
 
 
 def targets(records: dict) -> list[list]:
-    """The issue's targets per scene and budget: hybrid's median hypervolume above each
-    thesis method's, its fastest path no slower than two_layer's, its least energy no
-    higher than incremental's (medians), every seed's final population feasible; and the
-    best ablation's median hypervolume beside hybrid's."""
+    """The issue's targets per scene and budget (each with the four methods' runs): hybrid's
+    median hypervolume above each thesis method's, its fastest path no slower than
+    two_layer's, its least energy no higher than incremental's (medians), every seed's
+    final population feasible; and the best ablation's median hypervolume beside hybrid's
+    ("not run" where no ablation has)."""
     rows = []
     for (scene, budget), by_variant in records.items():
         med = {name: {key: float(np.median(r[key])) for key in ("hypervolume", "fastest", "least_energy")}
                for name, r in by_variant.items()}
         hybrid = med["hybrid"]
         best_other = max(med[name]["hypervolume"] for name in config_lib.METHODS)
-        ablation = max((v["hypervolume"], k) for k, v in med.items() if k.startswith("hybrid -"))
+        ablation = max(((v["hypervolume"], k) for k, v in med.items() if k.startswith("hybrid -")), default=None)
         rows.append([scene, budget,
                      "yes" if hybrid["hypervolume"] > best_other else f"no ({hybrid['hypervolume']:.4g} vs {best_other:.4g})",
                      "yes" if hybrid["fastest"] <= med["two_layer"]["fastest"] else
@@ -364,6 +366,7 @@ def targets(records: dict) -> list[list]:
                      "yes" if hybrid["least_energy"] <= med["incremental"]["least_energy"] else
                      f"no ({hybrid['least_energy']:.4g} vs {med['incremental']['least_energy']:.4g})",
                      "yes" if min(by_variant["hybrid"]["feasible_share"]) == 1.0 else "no",
+                     "not run" if ablation is None else
                      f"{ablation[1]}: {ablation[0]:.4g}" + (" (above hybrid)" if ablation[0] > hybrid["hypervolume"] else "")])
     return rows
 
@@ -495,15 +498,15 @@ def main(argv=None):
                 HEADER, [row for name in shown for row in scene_rows(name, records, measured[name])])
     for name in shown:
         print(scene_note(name, records, measured[name]))
-    complete = {key: by_variant for key, by_variant in records.items()
-                if key[0] in shown and all(v.name in by_variant for v in VARIANTS)}
+    complete = {key: by_variant for key, by_variant in records.items()  # the ablations may come later
+                if key[0] in shown and all(m in by_variant for m in config_lib.ALL_METHODS)}
     missing = [f"{s}, {b}" for s in shown for b in (EVALUATIONS, WALL) if (s, b) not in complete]
     if complete:
         print_table("Targets (medians over seeds)", ["scene", "budget", "HV above the thesis methods",
                                                       "fastest <= two_layer", "least energy <= incremental",
                                                       "all feasible", "best ablation's HV"], targets(complete))
     if missing:
-        print(f"no targets for {'; '.join(missing)}: not every variant has run (--resume runs the rest)")
+        print(f"no targets for {'; '.join(missing)}: not all four methods have run (--resume runs the rest)")
     drawn = [s for s in shown if all(m in records.get((s, EVALUATIONS), {}) for m in config_lib.ALL_METHODS)]
     if drawn:
         plot_fronts(records, drawn, Path(args.figure))

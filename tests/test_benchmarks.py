@@ -79,3 +79,15 @@ def test_methods_refuses_bad_input_in_one_line(capsys):
             methods.main(argv)
         err = capsys.readouterr().err
         assert exit_info.value.code == 2 and message in err and err.count("\n") == 1, err
+
+
+def test_methods_targets_need_the_four_methods_not_the_ablations():
+    by_variant = {m: _record(m) for m in ("direct", "incremental", "two_layer")}
+    by_variant["hybrid"] = {**_record("hybrid"), "hypervolume": [3.0, 4.0]}
+    (row,) = methods.targets({("thesis", methods.EVALUATIONS): by_variant})
+    assert row[2] == "yes" and row[-1] == "not run"
+    by_variant["hybrid -refine"] = {**_record("hybrid -refine"), "hypervolume": [5.0, 5.0]}
+    (row,) = methods.targets({("thesis", methods.EVALUATIONS): by_variant})
+    assert row[-1] == "hybrid -refine: 5 (above hybrid)"
+    by_variant["hybrid"]["hypervolume"] = [1.0, 1.5]  # below the thesis methods' median 1.5
+    assert methods.targets({("thesis", methods.EVALUATIONS): by_variant})[0][2] == "no (1.25 vs 1.5)"
