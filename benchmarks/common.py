@@ -48,8 +48,7 @@ class OneLineParser(argparse.ArgumentParser):
     sweep's bad input."""
 
     def __init__(self, name: str, **kwargs):
-        super().__init__(**kwargs)
-        self.name = name
+        super().__init__(prog=name, **kwargs)
 
     def error(self, message):
-        self.exit(2, f"{self.name}: error: {message}\n")
+        self.exit(2, f"{self.prog}: error: {message}\n")

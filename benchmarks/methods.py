@@ -192,6 +192,11 @@ class Scene:
         self.compiled[variant.name] = (first_c, init_c, chunk_c)
         return self.compiled[variant.name]
 
+    def take_compile_s(self) -> float:
+        """Seconds compiled since the last call."""
+        seconds, self.compile_s = self.compile_s, 0.0
+        return seconds
+
     def run(self, variant: Variant, generations: int | None = None, seconds: float | None = None) -> dict:
         """One batch of seeds, timed: set-up (HRRT planning), first population and init, then
         chunks of CHUNK generations: `generations` of them (a multiple of CHUNK), or, with
@@ -291,6 +296,15 @@ def select_variants(spec: str | None) -> list[Variant]:
     return [v for v in VARIANTS if v.name in names]
 
 
+def select_budgets(spec: str) -> tuple[str, ...]:
+    """The budgets named in `spec` ("evaluations" and/or "wall", comma-separated)."""
+    names = {"evaluations": EVALUATIONS, "wall": WALL}
+    given = [b.strip() for b in spec.split(",")]
+    if any(b not in names for b in given):
+        raise ValueError(f"--budgets takes evaluations and/or wall, got {spec!r}")
+    return tuple(names[b] for b in names if b in given)
+
+
 def pending(selected: list[Variant], scene_records: dict,
             budgets: tuple[str, ...] = (EVALUATIONS, WALL)) -> tuple[list[Variant], list[Variant]]:
     """(equal-evaluations, equal-wall-time) runs of one scene still to do: the selected
@@ -314,18 +328,35 @@ def load_runs(path: str, settings: dict) -> tuple[dict, dict]:
         with open(path) as handle:
             data = json.load(handle)
     except (OSError, ValueError) as err:
-        raise ValueError(f"--resume: cannot read {path}: {err}") from None
-    if "scenes" not in data:
-        raise ValueError(f"--resume: {path} has no per-scene measurements (written before --resume existed)")
+        raise ValueError(f"--resume: cannot read {path}: {str(err).splitlines()[0]}") from None
+    if not isinstance(data, dict) or "scenes" not in data or "runs" not in data:
+        raise ValueError(f"--resume: {path} is not a benchmarks.methods file with per-scene measurements")
     for key, value in json.loads(json.dumps(settings)).items():
         if data.get(key) != value:
             raise ValueError(f"--resume: {path} was written with {key} {data.get(key)!r}, this run has {value!r}; "
                              "give another --json")
     records = {}
-    for run in data["runs"]:
-        run = dict(run)
-        records.setdefault((run.pop("scene"), run.pop("budget")), {})[run["variant"]] = run
+    try:
+        for run in data["runs"]:
+            run = dict(run)
+            records.setdefault((run.pop("scene"), run.pop("budget")), {})[run["variant"]] = run
+    except (KeyError, TypeError, ValueError):
+        raise ValueError(f"--resume: {path} holds a run without its scene, budget or variant") from None
     return records, data["scenes"]
+
+
+def complete_runs(records: dict, scenes: list[str]) -> tuple[dict, list[str], list[str]]:
+    """(records of the (scene, budget) pairs of `scenes` whose four methods have run, in
+    that order; "scene, budget" of the others; the scenes whose four methods have run at
+    equal evaluations, for the figure)."""
+    complete, missing = {}, []
+    for key in ((s, b) for s in scenes for b in (EVALUATIONS, WALL)):
+        by_variant = records.get(key, {})
+        if all(m in by_variant for m in config_lib.ALL_METHODS):  # the ablations may come later
+            complete[key] = by_variant
+        else:
+            missing.append(", ".join(key))
+    return complete, missing, [s for s in scenes if (s, EVALUATIONS) in complete]
 
 
 def scene_rows(name: str, records: dict, info: dict) -> list[list]:
@@ -339,6 +370,9 @@ def scene_rows(name: str, records: dict, info: dict) -> list[list]:
 
 
 def scene_note(name: str, records: dict, info: dict) -> str:
+    """One line of a scene's measurements: r, hybrid's generations at equal evaluations, W,
+    the planning seconds (of the last command that ran the scene; each run keeps its own
+    set-up seconds) and the compile seconds of all its commands."""
     hybrid = records.get((name, EVALUATIONS), {}).get("hybrid")
     return (f"{name}: r = {info['ratio']:.1f} (value-and-gradient / evaluation of {info['rows']} paths), "
             + (f"hybrid {hybrid['generations']} generations at equal evaluations, " if hybrid else "")
@@ -382,7 +416,7 @@ def plot_fronts(records: dict, scenes: list[str], path: Path) -> None:
     fig, axes = plt.subplots(1, len(scenes), figsize=(4.6 * len(scenes), 4.0), squeeze=False)
     for ax, scene in zip(axes[0], scenes):
         for name in config_lib.ALL_METHODS:
-            record = records[(scene, "equal evaluations")][name]
+            record = records[(scene, EVALUATIONS)][name]
             order = np.argsort(record["hypervolume"])
             median_seed = int(order[len(order) // 2])
             front = np.asarray(record["fronts"][median_seed])
@@ -417,25 +451,28 @@ def main(argv=None):
     parser.add_argument("--budgets", default="evaluations,wall", help="evaluations and/or wall (default both)")
     parser.add_argument("--figure", default="docs/methods_fronts.png")
     parser.add_argument("--json", help="also write every run (fronts included) to this JSON file, after each run")
-    parser.add_argument("--resume", action="store_true", help="keep the runs already in --json (same settings "
-                        "and device) and run only the missing ones")
+    parser.add_argument("--resume", action="store_true", help="keep the runs already in --json (same settings, "
+                        "device and jax) and run only the missing ones; a file not there yet starts afresh")
     parser.add_argument("--compile-cache", metavar="DIR", help="JAX's persistent compilation cache, as the "
-                        "sweep's (default ~/.cache/ur5jax/jax; 'off')")
+                        "sweep's: a folder, or 'off' (default: $JAX_COMPILATION_CACHE_DIR if set, else "
+                        "~/.cache/ur5jax/jax)")
     args = parser.parse_args(argv)
     if args.resume and not args.json:
         parser.error("--resume needs --json FILE")
+    if args.json:
+        if Path(args.json).exists() and not args.resume:
+            parser.error(f"--json {args.json} exists; add --resume to keep its runs, or give another file")
+        folder = Path(args.json).resolve().parent
+        if not folder.is_dir() or not os.access(folder, os.W_OK):
+            parser.error(f"--json {args.json}: {folder} is not a writable folder")
     for flag, value in (("--seeds", args.seeds), ("--generations", args.generations), ("--trees", args.trees)):
         if value is not None and value < 1:
             parser.error(f"{flag} must be a positive integer, got {value}")
     try:
         selected = select_variants(args.variants)
+        budgets = select_budgets(args.budgets)
     except ValueError as err:
         parser.error(str(err))
-    names = {"evaluations": EVALUATIONS, "wall": WALL}
-    given = [b.strip() for b in args.budgets.split(",")]
-    if not given or any(b not in names for b in given):
-        parser.error(f"--budgets takes evaluations and/or wall, got {args.budgets!r}")
-    budgets = tuple(names[b] for b in given)
     from tqdm import tqdm
 
     use_compile_cache(args.compile_cache)
@@ -445,20 +482,23 @@ def main(argv=None):
     cfg = config_lib.build(preset, None, ["--seeds", ",".join(map(str, range(args.seeds))), "--generations",
                                           str(generations), "--planner_trees", str(trees)])
     robot = load_robot()
-    scenes = args.scenes.split(",")
+    scenes = list(dict.fromkeys(name.strip() for name in args.scenes.split(",")))  # once each, in order
     for name in scenes:
         try:
             get_scene(robot, name)
         except ValueError as err:
             parser.error(f"--scenes: {str(err).splitlines()[0]}")
     settings = {"preset": preset, "generations": cfg.generations, "trees": trees, "seeds": list(cfg.seeds),
-                "hybrid": dataclasses.asdict(cfg.hybrid), "device": device_name(), "precision": precision()}
+                "hybrid": dataclasses.asdict(cfg.hybrid), "device": device_name(), "precision": precision(),
+                "jax": jax.__version__}
     records, measured = {}, {}
     if args.resume and Path(args.json).exists():
         try:
             records, measured = load_runs(args.json, settings)
         except ValueError as err:
             parser.error(str(err))
+    elif args.resume:
+        print(f"--resume: {args.json} is not there yet; starting it")
     todo = {name: pending(selected, {b: records.get((name, b), {}) for b in (EVALUATIONS, WALL)}, budgets)
             for name in scenes}
     with tqdm(total=sum(len(e) + len(w) for e, w in todo.values()), desc="benchmarks.methods", unit="run") as bar:
@@ -478,11 +518,12 @@ def main(argv=None):
                     info["wall_budget"] = records[(name, EVALUATIONS)][DIRECT.name]["wall_s"]
                 for variant in variants:
                     bar.set_postfix_str(f"{name}: {variant.name}, {budget}")
-                    record = scene.run(variant, equal_evaluations(scene, variant, info["ratio"]))  \
-                        if budget == EVALUATIONS else scene.run(variant, seconds=info["wall_budget"])
+                    if budget == EVALUATIONS:
+                        record = scene.run(variant, equal_evaluations(scene, variant, info["ratio"]))
+                    else:
+                        record = scene.run(variant, seconds=info["wall_budget"])
                     records.setdefault((name, budget), {})[variant.name] = record
-                    info["compile_s"] += scene.compile_s
-                    scene.compile_s = 0.0
+                    info["compile_s"] += scene.take_compile_s()
                     if args.json:  # after every run, so that a time limit keeps the finished ones
                         write_json(args.json, settings, measured, records)
                     bar.update(1)
@@ -498,16 +539,13 @@ def main(argv=None):
                 HEADER, [row for name in shown for row in scene_rows(name, records, measured[name])])
     for name in shown:
         print(scene_note(name, records, measured[name]))
-    complete = {key: by_variant for key, by_variant in records.items()  # the ablations may come later
-                if key[0] in shown and all(m in by_variant for m in config_lib.ALL_METHODS)}
-    missing = [f"{s}, {b}" for s in shown for b in (EVALUATIONS, WALL) if (s, b) not in complete]
+    complete, missing, drawn = complete_runs(records, shown)
     if complete:
         print_table("Targets (medians over seeds)", ["scene", "budget", "HV above the thesis methods",
                                                       "fastest <= two_layer", "least energy <= incremental",
                                                       "all feasible", "best ablation's HV"], targets(complete))
     if missing:
         print(f"no targets for {'; '.join(missing)}: not all four methods have run (--resume runs the rest)")
-    drawn = [s for s in shown if all(m in records.get((s, EVALUATIONS), {}) for m in config_lib.ALL_METHODS)]
     if drawn:
         plot_fronts(records, drawn, Path(args.figure))
         print(f"figure: {args.figure}" + (f" ({', '.join(drawn)}; the other scenes lack a method)"

@@ -36,6 +36,9 @@ def test_methods_runs_only_what_a_resumed_file_lacks():
     assert names == ["direct", "hybrid"]  # VARIANTS' order, whatever the order given
     with pytest.raises(ValueError, match="unknown variant 'hybrid -tree'"):
         methods.select_variants("hybrid -tree")
+    assert methods.select_budgets("wall, evaluations") == (methods.EVALUATIONS, methods.WALL)
+    with pytest.raises(ValueError, match="--budgets takes evaluations and/or wall"):
+        methods.select_budgets("")
     hybrid = methods.select_variants("hybrid")
     # nothing done: the wall-time run needs W, so direct's equal-evaluations run comes first
     evals, wall = methods.pending(hybrid, {})
@@ -70,11 +73,17 @@ def test_methods_json_resumes_only_with_the_same_settings(tmp_path):
         methods.load_runs(path, {**settings, "seeds": [0, 1, 2]})
 
 
-def test_methods_refuses_bad_input_in_one_line(capsys):
+def test_methods_refuses_bad_input_in_one_line(tmp_path, capsys):
+    done = str(tmp_path / "done.json")
+    methods.write_json(done, {"preset": "thesis", "device": "gpu:NVIDIA H200"}, {}, {})
     for argv, message in ((["--resume"], "--resume needs --json FILE"),
                           (["--variants", "hybrid,pso"], "unknown variant 'pso'"),
                           (["--seeds", "0"], "--seeds must be a positive integer"),
-                          (["--budgets", "evaluations,time"], "--budgets takes evaluations and/or wall")):
+                          (["--budgets", "evaluations,time"], "--budgets takes evaluations and/or wall"),
+                          (["--json", done], "exists; add --resume to keep its runs"),
+                          (["--json", str(tmp_path / "no" / "such.json")], "is not a writable folder"),
+                          (["--scenes", "thesis,nowhere"], "--scenes: unknown scene 'nowhere'"),
+                          (["--json", done, "--resume"], "was written with preset 'thesis', this run has 'quick'")):
         with pytest.raises(SystemExit) as exit_info:
             methods.main(argv)
         err = capsys.readouterr().err
@@ -91,3 +100,10 @@ def test_methods_targets_need_the_four_methods_not_the_ablations():
     assert row[-1] == "hybrid -refine: 5 (above hybrid)"
     by_variant["hybrid"]["hypervolume"] = [1.0, 1.5]  # below the thesis methods' median 1.5
     assert methods.targets({("thesis", methods.EVALUATIONS): by_variant})[0][2] == "no (1.25 vs 1.5)"
+
+    # which (scene, budget) pairs have their four methods, in the scenes' order
+    records = {("shelf", methods.WALL): by_variant, ("thesis", methods.EVALUATIONS): by_variant,
+               ("shelf", methods.EVALUATIONS): {"direct": _record("direct")}}
+    complete, missing, drawn = methods.complete_runs(records, ["thesis", "shelf"])
+    assert list(complete) == [("thesis", methods.EVALUATIONS), ("shelf", methods.WALL)]
+    assert missing == ["thesis, equal wall time", "shelf, equal evaluations"] and drawn == ["thesis"]
