@@ -423,6 +423,8 @@ def plot_fronts(records: dict, scenes: list[str], path: Path) -> None:
             if len(front):
                 ax.plot(front[:, 0], front[:, 1], "o-", ms=3, lw=1.2, color=COLOURS[name],
                         label=f"{name} (HV {record['hypervolume'][median_seed]:.4g})")
+            else:  # the median seed found no feasible path: say so rather than leave the method out
+                ax.plot([], [], "o-", ms=3, lw=1.2, color=COLOURS[name], label=f"{name} (no feasible path)")
         ax.set_title(scene)
         ax.set_xlabel("running time (s)")
         ax.set_ylabel("energy (J)")
