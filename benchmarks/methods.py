@@ -322,7 +322,7 @@ def pending(selected: list[Variant], scene_records: dict,
 def load_runs(path: str, settings: dict) -> tuple[dict, dict]:
     """(records {(scene, budget): {variant: record}}, per-scene measurements) of an earlier
     run's JSON, refused (ValueError, one line) unless it was written with the same
-    `settings` (preset, generations, trees, seeds, hybrid settings, device, precision):
+    `settings` (preset, generations, trees, seeds, hybrid settings, device, precision, jax):
     equal wall time compares only runs of one machine."""
     try:
         with open(path) as handle:
