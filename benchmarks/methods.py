@@ -72,6 +72,7 @@ from ur5jax.metrics import hypervolume
 from ur5jax.optim import moead
 from ur5jax.refine import HybridConfig, refinement_cost
 from ur5jax.refine import run as run_hybrid
+from ur5jax.results import atomic_write_text
 from ur5jax.report import COLOURS
 from ur5jax.robot import load_robot
 from ur5jax.scene import get_scene
@@ -556,15 +557,13 @@ def main(argv=None):
 
 def write_json(path: str, settings: dict, measured: dict, records: dict) -> None:
     """Every run so far (fronts included), with the settings, the device and each scene's
-    measurements (r, W, planning and compile seconds); written to a temporary file and
-    renamed, so that a run stopped while writing leaves the previous file whole."""
-    temporary = f"{path}.tmp"
-    with open(temporary, "w") as handle:
-        json.dump({**settings, "scenes": measured,
-                   "notes": [scene_note(name, records, info) for name, info in measured.items()],
-                   "runs": [{"scene": s, "budget": b, **r} for (s, b), rs in records.items() for r in rs.values()]},
-                  handle)
-    os.replace(temporary, path)
+    measurements (r, W, planning and compile seconds); written as the sweep writes its
+    files (`results.atomic_write_text`), so that a run stopped while writing leaves the
+    previous file whole."""
+    atomic_write_text(path, json.dumps({
+        **settings, "scenes": measured,
+        "notes": [scene_note(name, records, info) for name, info in measured.items()],
+        "runs": [{"scene": s, "budget": b, **r} for (s, b), rs in records.items() for r in rs.values()]}))
 
 
 if __name__ == "__main__":

@@ -63,7 +63,7 @@ def test_methods_json_resumes_only_with_the_same_settings(tmp_path):
     records = {("thesis", methods.EVALUATIONS): {"direct": _record("direct", 2.5)},
                ("thesis", methods.WALL): {"direct": _record("direct", 2.4)}}
     methods.write_json(path, settings, measured, records)
-    assert not (tmp_path / "methods.json.tmp").exists()
+    assert [f.name for f in tmp_path.iterdir()] == ["methods.json"]  # no temporary file left beside it
     loaded, loaded_measured = methods.load_runs(path, settings)  # tuples come back from JSON as lists
     assert loaded == records and loaded_measured == measured
     assert methods.scene_rows("thesis", loaded, loaded_measured["thesis"])[1][1] == "wall 2.5 s"
