@@ -60,6 +60,22 @@ def test_trees_population_puts_the_shortest_paths_at_the_fast_end(hybrid, robot6
     np.testing.assert_array_equal(np.asarray(x[:P - TREES]), np.asarray(straight[:P - TREES]))
 
 
+def test_trees_population_keeps_the_straight_line_at_the_energy_end(hybrid, robot64):
+    """With a tree path for every row (thesis size: 64 trees, P = 50), row 0, the
+    subproblem of the least energy, is still the noise-free straight line, and rows
+    1 .. P - 1 take the tree paths, shortest at the fast end."""
+    key = jax.random.PRNGKey(7)
+    waypoints, _ = trees_of(hybrid, robot64)                               # (TREES, N, 6)
+    many = jnp.concatenate([waypoints, waypoints + 0.01])[:P]              # P distinct paths, in order
+    x = methods.initial_population(hybrid, key, P, initialisation="trees", noise=0.2, duration=4.0,
+                                   trees=(many, jnp.int32(P)))
+    np.testing.assert_array_equal(np.asarray(x[0]), np.asarray(encodings.initial_guess(hybrid.encoding, 4.0)))
+    for row in range(1, P):
+        path, intervals = encodings.decode(hybrid.encoding, x[row])
+        np.testing.assert_allclose(np.asarray(path[1:-1]), np.asarray(many[P - 1 - row]), atol=1e-9)
+        np.testing.assert_allclose(float(jnp.sum(intervals)), 4.0 * 8.0 ** (-row / (P - 1)), rtol=1e-9)
+
+
 def test_tree_paths_are_clipped_to_the_increment_bound(hybrid, robot64):
     """With the default dq_max = 0.5 rad a tree path's longer steps are cut to the bound
     (the remainder goes to the last segment): the vector is the clipped encoding."""

@@ -36,6 +36,7 @@ SEEDING = {"hybrid": "trees"}
 """Methods that always draw their first population one way (else the sweep's initialisation)."""
 INTERVAL_NOISE = 0.3  # log-normal spread of seeded intervals: exp(N(0, 0.3)) in [0.55, 1.8] (1 sigma)
 FASTEST_SHARE = 0.125  # "trees": the tree paths' durations fall log-uniformly to duration / 8 (a choice, not tuned)
+STRAIGHT_ROWS = 1  # "trees": rows 0 .. STRAIGHT_ROWS - 1 (the energy end) keep the straight population's rows
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -138,7 +139,7 @@ def _tree_population(method: Method, key, population: int, *, noise: float, dura
     paths = waypoints[jnp.minimum(rank, waypoints.shape[0] - 1)]                      # (P, N, 6)
     seeded = jax.vmap(lambda w, d: path_vector(method.encoding, w, d))(paths, durations)
     straight = initial_population(method, key, population, initialisation="straight", noise=noise, duration=duration)
-    return jnp.where((rank < found)[:, None], seeded, straight)
+    return jnp.where(((rank < found) & (rows >= STRAIGHT_ROWS))[:, None], seeded, straight)
 
 
 def initial_population(method: Method, key, population: int, *, initialisation: str, noise: float,
@@ -148,10 +149,13 @@ def initial_population(method: Method, key, population: int, *, initialisation: 
     "uniform": uniform in the bounds (the thesis).  "trees" (hybrid's): `trees` is what
     `tree_paths` returned; of the k trees that reached the goal, row P - 1 - j takes the
     j-th shortest path (j < k), timed to duration x 8^(-i / (P - 1)) at row i (a spread
-    of durations, so the seeds cover the time axis of the front); the other rows are the
-    "straight" population.  MOEA/D's subproblem i weighs time by i / (P - 1), so the
-    short collision-free paths start at the fast end and the straight line (the shortest
-    joint-space path, not necessarily collision-free), with noise, at the energy end.
+    of durations, so the seeds cover the time axis of the front), except rows below
+    STRAIGHT_ROWS; the other rows are the "straight" population, row 0 the noise-free
+    straight line.  MOEA/D's subproblem i weighs time by i / (P - 1), so the short
+    collision-free paths start at the fast end and the straight line (the shortest
+    joint-space path, not necessarily collision-free), with noise, at the energy end,
+    its noise-free row always there even when k >= P (see refine.HybridConfig's
+    energy_start_steps for what that row is worth).
     Otherwise the seed path of `seed_vector` as individual 0 and P - 1 perturbations of
     it: Gaussian noise of `noise` rad on the waypoint (or increment) entries and
     log-normal factors exp(N(0, 0.3)) on the intervals, clipped to the bounds.
