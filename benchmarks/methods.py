@@ -82,7 +82,7 @@ from ur5jax.sweep import hybrid_trees, scene_reference_point, use_compile_cache
 @dataclasses.dataclass(frozen=True)
 class Variant:
     """name; method (of methods.METHODS); first population; refinement: "default" (the
-    configuration's), "first" (the first pass only: no boundary pass, no fast start) or None
+    configuration's), "first" (the first pass only: no boundary pass, no start copies) or None
     (plain MOEA/D)."""
 
     name: str
@@ -230,8 +230,8 @@ class Scene:
 
     def refinement(self, variant: Variant) -> HybridConfig | None:
         """The refinement settings of `variant` (None: no passes)."""
-        if variant.refinement == "first":  # no boundary pass within any run of this benchmark, no fast start
-            return dataclasses.replace(self.cfg.hybrid, refine_every=10**9, fast_start_steps=0)
+        if variant.refinement == "first":  # no boundary pass within any run of this benchmark, no start copies
+            return dataclasses.replace(self.cfg.hybrid, refine_every=10**9, fast_start_steps=0, energy_start_steps=0)
         return self.cfg.hybrid if variant.refinement else None
 
     def cost(self, variant: Variant, generations: int) -> tuple[int, int]:

@@ -239,49 +239,54 @@ def test_run_places_the_passes_and_resumes_exactly():
     np.testing.assert_array_equal(np.asarray(boundary_subproblems(state.weights)), [P - 1, 0])
 
 
-@pytest.mark.parametrize("fast_start", [0, 11])
-def test_refinement_cost_counts_the_passes(fast_start):
-    config = HybridConfig(refine_every=3, refine_steps=4, extreme_steps=7, fast_start_steps=fast_start)
+@pytest.mark.parametrize("fast_start, energy_start", [(0, 0), (11, 0), (0, 5), (11, 5)])
+def test_refinement_cost_counts_the_passes(fast_start, energy_start):
+    config = HybridConfig(refine_every=3, refine_steps=4, extreme_steps=7, fast_start_steps=fast_start,
+                          energy_start_steps=energy_start)
 
     def by_hand(start, generations):
         first = [t for t in range(start, start + generations) if t == 0]
         boundary = [t for t in range(start, start + generations) if t > 0 and t % 3 == 0]
-        copy = len(first) * (fast_start > 0)   # one row, fast_start steps, then its last point
-        return 10 * len(first) + copy + 2 * len(boundary), 40 * len(first) + fast_start * copy + 14 * len(boundary)
+        copies = [steps for steps in (fast_start, energy_start) if steps]   # one row each: its steps, its last point
+        return (10 * len(first) + len(copies) * len(first) + 2 * len(boundary),
+                40 * len(first) + sum(copies) * len(first) + 14 * len(boundary))
 
     for start, generations in [(0, 0), (0, 1), (0, 3), (0, 4), (0, 10), (1, 2), (2, 5), (3, 1), (4, 2), (5, 9)]:
         assert refinement_cost(10, 2, start, generations, config) == by_hand(start, generations)
 
 
-def test_fast_start_refines_a_copy_into_the_archive_and_boundary_passes_inject_it():
-    """fast_start_steps: before generation 0 a copy of the fastest subproblem (weight 1 on
-    objective 0) descends; the population keeps its rows, the archive gets the visited
-    points; the boundary pass at t = 2 first injects the archive's best for that
-    subproblem.  The same state as the pieces composed by hand, and not the state of the
-    run without the fast start."""
+@pytest.mark.parametrize("fast_start, energy_start", [(6, 0), (0, 6), (6, 4)])
+def test_start_copies_refine_into_the_archive_and_boundary_passes_inject_them(fast_start, energy_start):
+    """fast_start_steps / energy_start_steps: before generation 0 a copy of the boundary
+    subproblem of objective 0 / 1 (the fastest path / the least energy) descends at that
+    end's rate; the population keeps its rows, the archive gets the visited points; the
+    boundary pass at t = 2 first injects the archive's best into those subproblems.  The
+    same state as the pieces composed by hand, and not the state of the run without
+    the copies."""
     state, options = toy_state()
     config = HybridConfig(refine_every=2, refine_steps=2, extreme_steps=3, step_size=0.1,
-                          extreme_step_size=(0.3, 0.02), fast_start_steps=6)
+                          extreme_step_size=(0.3, 0.02), fast_start_steps=fast_start, energy_start_steps=energy_start)
     lower, upper = jnp.asarray(LOWER), jnp.asarray(UPPER)
     whole, _ = run_hybrid(state, 0, toy, lower, upper, generations=4, options=options, config=config)
     plain, _ = run_hybrid(state, 0, toy, lower, upper, generations=4, options=options,
-                          config=dataclasses.replace(config, fast_start_steps=0))
+                          config=dataclasses.replace(config, fast_start_steps=0, energy_start_steps=0))
 
     one_pass = jax.jit(refine_state, static_argnames=("evaluate", "config", "steps"))
-    fastest = boundary_subproblems(state.weights)[:1]
+    ends = boundary_subproblems(state.weights)
+    started = [k for k, steps in enumerate((fast_start, energy_start)) if steps]
     by_hand = one_pass(state, toy, lower, upper, options, config, 2)
-    copy = one_pass(by_hand, toy, lower, upper, options, config, 6, fastest, jnp.asarray([0.3]))
-    for name in ("x", "f"):     # the copy moved, and its row stays out of the population
-        assert not np.array_equal(np.asarray(getattr(copy, name)), np.asarray(getattr(by_hand, name)))
-    by_hand = by_hand._replace(archive=copy.archive, ideal=copy.ideal)
+    for k in started:
+        copy = one_pass(by_hand, toy, lower, upper, options, config, (fast_start, energy_start)[k], ends[k:k + 1],
+                        jnp.asarray([(0.3, 0.02)[k]]))
+        for name in ("x", "f"):     # the copy moved, and its row stays out of the population
+            assert not np.array_equal(np.asarray(getattr(copy, name)), np.asarray(getattr(by_hand, name)))
+        by_hand = by_hand._replace(archive=copy.archive, ideal=copy.ideal)
     for t in range(4):
         if t == 2:
-            injected = inject_archive(by_hand, fastest, options)
+            injected = inject_archive(by_hand, ends[jnp.asarray(started)], options)
             # on this toy the archive's point wins there, so a loop that skipped the injection would differ
-            assert not np.array_equal(np.asarray(injected.x[fastest]), np.asarray(by_hand.x[fastest]))
-            by_hand = injected
-            by_hand = one_pass(by_hand, toy, lower, upper, options, config, 3, boundary_subproblems(by_hand.weights),
-                               jnp.asarray([0.3, 0.02]))
+            assert not np.array_equal(np.asarray(injected.x[ends]), np.asarray(by_hand.x[ends]))
+            by_hand = one_pass(injected, toy, lower, upper, options, config, 3, ends, jnp.asarray([0.3, 0.02]))
         by_hand, _ = optim.run(by_hand, toy, lower, upper, generations=1, options=options)
     for name in ("x", "f", "cv", "ideal"):
         np.testing.assert_allclose(np.asarray(getattr(whole, name)), np.asarray(getattr(by_hand, name)), rtol=1e-9,

@@ -127,7 +127,13 @@ def quick() -> SweepConfig:
 # 1.41 s, 96.4 J (two_layer: 1.38 s).  And a fast start (refine.HybridConfig.fast_start_steps,
 # 300 steps): seeds 0-9 on 2026-12-19 (mujoco 4.2.0), without -> with, hypervolume 4118 ->
 # 4077, fastest 1.428 -> 1.370 s (quicker on 8 of 10 seeds), least energy 92.9 -> 96.1 J.
-HYBRID_N27 = HybridConfig(extreme_step_size=(0.003, 0.05), fast_start_steps=300)
+# An energy start (energy_start_steps, 300 steps on a copy of the least-energy subproblem,
+# whose first row is now the straight line, methods.STRAIGHT_ROWS): benchmarks.methods --full,
+# seeds 0-4, equal evaluations, 2026-12-20 (CPU), hypervolume / least energy / fastest path,
+# before -> after: shelf 493 -> 551, 26.1 -> 21.0 J (incremental: 23.7 J), 0.911 -> 0.906 s;
+# narrow_gap 477 -> 496, 18.8 -> 17.3 J, 0.811 -> 0.843 s (two_layer: 0.825 s); thesis 4112
+# -> 4045, 91.4 -> 95.2 J, 1.370 s both (refine.HybridConfig has the straight row alone).
+HYBRID_N27 = HybridConfig(extreme_step_size=(0.003, 0.05), fast_start_steps=300, energy_start_steps=300)
 
 
 def thesis() -> SweepConfig:

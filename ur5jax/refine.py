@@ -46,11 +46,11 @@ method's loop, MOEA/D generations (ur5jax.optim) with two kinds of pass:
   (the torque and speed limits), where variation alone converges slowly; they also fix
   the front's ends.  benchmarks/methods.py measures both
   kinds of pass by leaving each out;
-- with `fast_start_steps` (the presets with N = 27), before generation 0 a copy of the
-  fastest subproblem takes that many steps, its visited points entering only the
-  archive and the ideal point, and every boundary pass first lets the fastest
-  subproblem take the archive's best point for it where that is better under CDP
-  (archive injection, `inject_archive`).
+- with `fast_start_steps` / `energy_start_steps` (the presets with N = 27), before
+  generation 0 a copy of the fastest / the least-energy subproblem takes that many
+  steps at its end's rate, its visited points entering only the archive and the ideal
+  point, and every boundary pass first lets that subproblem take the archive's best
+  point for it where that is better under CDP (archive injection, `inject_archive`).
 Nothing here knows about robots: `evaluate` is any differentiable population evaluator
 x (P, n) -> (f (P, m), cv (P,)).
 """
@@ -123,6 +123,27 @@ class HybridConfig:
     from generation refine_every: 4077, 96.1 J, 1.370 s; the copy left in the archive
     without injection: 4037, 98.6 J, 1.414 s (it stays where its steps left it, while
     the injected one is refined by every boundary pass).  `config.HYBRID_N27` sets 300.
+    energy_start_steps: the same for the second objective's boundary subproblem (the
+    least energy), whose row the "trees" first population keeps on the straight line
+    (methods.STRAIGHT_ROWS).  At N = 27 with 64 trees the straight line was otherwise
+    not in the first population at all, and the energy end started from a tree path
+    (36-64 J on `shelf`, seeds 0-4, the least of all 50 rows 22-35 J, where the
+    straight line, slightly colliding, has 19.9 J); 300 steps from the straight line
+    at rate 0.01 reach 23.9 J feasible (at 0.05: 40.8 J).  benchmarks.methods --full,
+    seeds 0-4, equal evaluations (this CPU, 2026-12-20), hypervolume / fastest s /
+    least J on thesis; shelf; narrow_gap:
+      tree path at row 0, no energy start  4112 / 1.370 / 91.4; 493 / 0.911 / 26.1; 477 / 0.811 / 18.8
+      straight row 0                       3991 / 1.364 / 102; 526 / 0.884 / 22.4; 492 / 0.818 / 17.9
+      straight row 0 and energy start 300  4045 / 1.370 / 95.2; 551 / 0.906 / 21.0; 496 / 0.843 / 17.3
+    (two_layer's fastest 1.381 / 1.169 / 0.825 s, incremental's least 97.2 / 23.7 /
+    21.0 J).  Given the straight row, the energy start raised the hypervolume and
+    lowered the least energy on all three scenes and slowed the fastest path on all
+    three (by 0.4-3 %; that it moved the ideal point early is not why: the copy
+    leaving z* alone gave the same narrow_gap run to the digit).  The thesis scene's
+    least energy varies by +-10 J across seeds and variants (its straight line runs
+    through an obstacle), so its medians decide little.  At 0.01 instead of 0.05 for
+    the energy end's passes (shelf): 552 / 0.896 s / 21.1 J, so that rate stays.
+    `config.HYBRID_N27` sets 300.
     constraint: one of CONSTRAINT_TREATMENTS.  penalty: rho, the weight of the violation
     (cv is O(1) for a clear violation, g spans about 1 across the front).
     step_size 0.05 rather than 0.02 (measured while it drove the boundary passes too):
@@ -136,6 +157,7 @@ class HybridConfig:
     refine_steps: int = 5
     extreme_steps: int = 40
     fast_start_steps: int = 0
+    energy_start_steps: int = 0
     step_size: float = 0.05
     extreme_step_size: tuple[float, ...] = (0.01, 0.05)
     constraint: str = "augmented_lagrangian"
@@ -146,6 +168,7 @@ class HybridConfig:
         _count("refine_steps", self.refine_steps, 1)
         _count("extreme_steps", self.extreme_steps, 1)
         _count("fast_start_steps", self.fast_start_steps, 0)
+        _count("energy_start_steps", self.energy_start_steps, 0)
         for name in ("step_size", "penalty"):
             _positive(name, getattr(self, name))
         if not isinstance(self.extreme_step_size, tuple) or not self.extreme_step_size:
@@ -430,17 +453,20 @@ def _run(state, start, arrays, static, lower, upper, generations, options, confi
     ends = boundary_subproblems(state.weights)  # the weights never change; ends[:1] is the fastest path's
     end_rates = jnp.asarray(config.extreme_step_size)
 
+    starts = (config.fast_start_steps, config.energy_start_steps)  # copies of the boundary subproblems
+    started = [k for k, steps in enumerate(starts) if steps]
+
     def first_pass(state):
         state = refine_state(state, evaluate, lower, upper, options, config, config.refine_steps)
-        if config.fast_start_steps:  # a copy of the fastest subproblem; only its archive and ideal are kept
-            fast = refine_state(state, evaluate, lower, upper, options, config, config.fast_start_steps,
-                                ends[:1], end_rates[:1])
-            state = state._replace(archive=fast.archive, ideal=fast.ideal)  # z*: every point evaluated
+        for k in started:  # a copy of boundary subproblem k; only its archive and ideal are kept
+            copy = refine_state(state, evaluate, lower, upper, options, config, starts[k], ends[k:k + 1],
+                                end_rates[k:k + 1])
+            state = state._replace(archive=copy.archive, ideal=copy.ideal)  # z*: every point evaluated
         return state
 
     def boundary_pass(state):
-        if config.fast_start_steps:
-            state = inject_archive(state, ends[:1], options)
+        if started:
+            state = inject_archive(state, ends[jnp.asarray(started)], options)
         return refine_state(state, evaluate, lower, upper, options, config, config.extreme_steps, ends, end_rates)
 
     def one_generation(state, t):
@@ -456,12 +482,12 @@ def refinement_cost(population: int, objectives: int, start: int, generations: i
                     config: HybridConfig) -> tuple[int, int]:
     """(plain evaluations, value-and-gradient evaluations), in rows, that `run`'s passes
     spend in generations start .. start + generations - 1: P (S + 1) for the first pass,
-    fast_start_steps + 1 more for its copy of the fastest subproblem, m (extreme_steps + 1)
-    for each boundary pass."""
+    fast_start_steps + 1 and energy_start_steps + 1 more for the copies of the boundary
+    subproblems (where they are on), m (extreme_steps + 1) for each boundary pass."""
     first = int(start == 0 < generations)
     boundary = len(range(max(start, 1) + (-max(start, 1)) % config.refine_every, start + generations,
                          config.refine_every))
-    fast = first * (config.fast_start_steps > 0)
-    plain = population * first + fast + objectives * boundary
-    return plain, (population * config.refine_steps * first + config.fast_start_steps * fast
+    starts = [steps for steps in (config.fast_start_steps, config.energy_start_steps) if steps]
+    plain = population * first + first * len(starts) + objectives * boundary
+    return plain, (population * config.refine_steps * first + first * sum(starts)
                    + objectives * config.extreme_steps * boundary)
