@@ -140,8 +140,8 @@ class HybridConfig:
     lowered the least energy on all three scenes and slowed the fastest path on all
     three (by 0.4-3 %; that it moved the ideal point early is not why: the copy
     leaving z* alone gave the same narrow_gap run to the digit).  The thesis scene's
-    least energy varies by +-10 J across seeds and variants (its straight line runs
-    through an obstacle), so its medians decide little.  At 0.01 instead of 0.05 for
+    least energy varies widely across seeds and variants (a range of 23-30 J over 5
+    seeds; its straight line runs through an obstacle), so its medians decide little.  At 0.01 instead of 0.05 for
     the energy end's passes (shelf): 552 / 0.896 s / 21.1 J, so that rate stays.
     `config.HYBRID_N27` sets 300.
     constraint: one of CONSTRAINT_TREATMENTS.  penalty: rho, the weight of the violation
