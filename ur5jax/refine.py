@@ -141,8 +141,9 @@ class HybridConfig:
     three (by 0.4-3 %; that it moved the ideal point early is not why: the copy
     leaving z* alone gave the same narrow_gap run to the digit).  The thesis scene's
     least energy varies widely across seeds and variants (a range of 23-30 J over 5
-    seeds; its straight line runs through an obstacle), so its medians decide little.  At 0.01 instead of 0.05 for
-    the energy end's passes (shelf): 552 / 0.896 s / 21.1 J, so that rate stays.
+    seeds; its straight line runs through an obstacle), so its medians decide little.
+    At 0.01 instead of 0.05 for the energy end's passes (shelf): 552 / 0.896 s /
+    21.1 J, so that rate stays.
     `config.HYBRID_N27` sets 300.
     constraint: one of CONSTRAINT_TREATMENTS.  penalty: rho, the weight of the violation
     (cv is O(1) for a clear violation, g spans about 1 across the front).
@@ -178,6 +179,11 @@ class HybridConfig:
             _positive("extreme_step_size", value)
         if self.constraint not in CONSTRAINT_TREATMENTS:
             raise ValueError(f"constraint must be one of {', '.join(CONSTRAINT_TREATMENTS)}, got {self.constraint!r}")
+
+    @property
+    def start_steps(self) -> tuple[int, int]:
+        """Steps of the start copies of the boundary subproblems, per objective (0: none)."""
+        return self.fast_start_steps, self.energy_start_steps
 
 
 class Iterates(NamedTuple):
@@ -453,7 +459,7 @@ def _run(state, start, arrays, static, lower, upper, generations, options, confi
     ends = boundary_subproblems(state.weights)  # the weights never change; ends[:1] is the fastest path's
     end_rates = jnp.asarray(config.extreme_step_size)
 
-    starts = (config.fast_start_steps, config.energy_start_steps)  # copies of the boundary subproblems
+    starts = config.start_steps  # copies of the boundary subproblems
     started = [k for k, steps in enumerate(starts) if steps]
 
     def first_pass(state):
@@ -487,7 +493,7 @@ def refinement_cost(population: int, objectives: int, start: int, generations: i
     first = int(start == 0 < generations)
     boundary = len(range(max(start, 1) + (-max(start, 1)) % config.refine_every, start + generations,
                          config.refine_every))
-    starts = [steps for steps in (config.fast_start_steps, config.energy_start_steps) if steps]
+    starts = [steps for steps in config.start_steps if steps]
     plain = population * first + first * len(starts) + objectives * boundary
     return plain, (population * config.refine_steps * first + first * sum(starts)
                    + objectives * config.extreme_steps * boundary)
