@@ -23,7 +23,7 @@ Two budgets:
   counts no path evaluations, for two_layer as for hybrid.
 - equal wall time: W = direct's wall time for G generations; every variant then runs
   chunks of 10 generations while the clock says the next one fits into W (the slowest
-  chunk so far as its estimate), its set-up included (HRRT planning as the sweep does it: two_layer's plan once per
+  chunk after the first as its estimate), its set-up included (HRRT planning as the sweep does it: two_layer's plan once per
   scene, hybrid's trees for every seed, each timed apart); the wall column says what it
   took.  Compilation is not counted (printed apart).
 MOEA/D runs with its defaults (CDP, Tchebycheff, sequential replacement) in every variant.
@@ -201,9 +201,7 @@ class Scene:
     def run(self, variant: Variant, generations: int | None = None, seconds: float | None = None) -> dict:
         """One batch of seeds, timed: set-up (HRRT planning), first population and init, then
         chunks of CHUNK generations: `generations` of them (a multiple of CHUNK), or, with
-        `seconds`, as many as the clock allows: a chunk starts only while the time spent
-        plus the slowest chunk so far stays within `seconds` (a refinement pass makes its
-        chunk slower, so the slowest one bounds the next)."""
+        `seconds`, as many as the clock allows (`next_chunk_fits`)."""
         first_c, init_c, chunk_c = self.compile(variant)
         options = self.options()
         setup = self.setup_s(variant)
@@ -212,7 +210,7 @@ class Scene:
         first_s = time.perf_counter() - start
         chunk_s, done = [], 0
         while (done < generations) if seconds is None else \
-                (setup + time.perf_counter() - start + max(chunk_s, default=0.0) <= seconds):
+                next_chunk_fits(setup + time.perf_counter() - start, chunk_s, seconds):
             begin = time.perf_counter()
             state, _ = jax.block_until_ready(chunk_c(state, jnp.int32(done), options))
             chunk_s.append(time.perf_counter() - begin)
@@ -257,6 +255,17 @@ class Scene:
         return dict(variant=variant.name, generations=generations, forward=forward, gradient=gradient,
                     wall_s=wall, hypervolume=volumes, fastest=fastest, least_energy=least,
                     feasible_share=feasible_share, fronts=fronts)
+
+
+def next_chunk_fits(spent: float, chunk_s: list[float], seconds: float) -> bool:
+    """Whether a run that has spent `spent` s, its chunks having taken `chunk_s`, may
+    start one more within `seconds`: the slowest chunk after the first bounds the next
+    (a boundary pass makes its chunk slower).  The first chunk bounds it only while no
+    other has run: it holds hybrid's pass over every subproblem and the start copies,
+    which never come again (one NVIDIA H200, `thesis`, from the mean chunk times: about
+    0.5 s against 0.026 s for a later one, and with it as the bound hybrid stopped at
+    1.6 s of W = 2.3 s)."""
+    return spent + max(chunk_s[1:] or chunk_s[:1] or [0.0]) <= seconds
 
 
 def equal_evaluations(scene: "Scene", variant: Variant, ratio: float) -> int:

@@ -107,3 +107,11 @@ def test_methods_targets_need_the_four_methods_not_the_ablations():
     complete, missing, drawn = methods.complete_runs(records, ["thesis", "shelf"])
     assert list(complete) == [("thesis", methods.EVALUATIONS), ("shelf", methods.WALL)]
     assert missing == ["thesis, equal wall time", "shelf, equal evaluations"] and drawn == ["thesis"]
+
+
+def test_methods_wall_budget_bounds_the_next_chunk_by_the_slowest_after_the_first():
+    # hybrid's first chunk holds the pass over every subproblem (here 5 s); later ones 1-2 s
+    assert methods.next_chunk_fits(0.0, [], 1.0) and not methods.next_chunk_fits(1.5, [], 1.0)
+    assert not methods.next_chunk_fits(6.0, [5.0], 10.0)   # only the first has run: it is the bound
+    assert methods.next_chunk_fits(8.0, [5.0, 1.0, 2.0], 10.0)   # 8 + 2 fits, though 8 + 5 would not
+    assert not methods.next_chunk_fits(8.5, [5.0, 1.0, 2.0], 10.0)
