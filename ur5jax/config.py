@@ -131,7 +131,7 @@ def quick() -> SweepConfig:
 # whose first row is now the straight line, methods.STRAIGHT_ROWS): benchmarks.methods --full,
 # seeds 0-4, equal evaluations, 2026-12-20 (CPU), hypervolume / least energy / fastest path,
 # before -> after: shelf 493 -> 551, 26.1 -> 21.0 J (incremental: 23.7 J), 0.911 -> 0.906 s;
-# narrow_gap 477 -> 496, 18.8 -> 17.3 J, 0.811 -> 0.843 s (two_layer: 0.825 s); thesis 4112
+# narrow_gap 477 -> 491, 18.8 -> 17.7 J, 0.811 -> 0.808 s (two_layer: 0.825 s; rerun 2026-12-21); thesis 4112
 # -> 4045, 91.4 -> 95.2 J, 1.370 s both (refine.HybridConfig has the straight row alone).
 HYBRID_N27 = HybridConfig(extreme_step_size=(0.003, 0.05), fast_start_steps=300, energy_start_steps=300)
 

@@ -134,12 +134,13 @@ class HybridConfig:
     least J on thesis; shelf; narrow_gap:
       tree path at row 0, no energy start  4112 / 1.370 / 91.4; 493 / 0.911 / 26.1; 477 / 0.811 / 18.8
       straight row 0                       3991 / 1.364 / 102; 526 / 0.884 / 22.4; 492 / 0.818 / 17.9
-      straight row 0 and energy start 300  4045 / 1.370 / 95.2; 551 / 0.906 / 21.0; 496 / 0.843 / 17.3
+      straight row 0 and energy start 300  4045 / 1.370 / 95.2; 551 / 0.906 / 21.0; 491 / 0.808 / 17.7
     (two_layer's fastest 1.381 / 1.169 / 0.825 s, incremental's least 97.2 / 23.7 /
-    21.0 J).  Given the straight row, the energy start raised the hypervolume and
-    lowered the least energy on all three scenes and slowed the fastest path on all
-    three (by 0.4-3 %; that it moved the ideal point early is not why: the copy
-    leaving z* alone gave the same narrow_gap run to the digit).  The thesis scene's
+    21.0 J; narrow_gap's last row rerun on 2026-12-21, the committed code not giving
+    back the first record, README).  Given the straight row, the energy start lowered
+    the least energy on all three scenes, raised the hypervolume on thesis and shelf
+    (narrow_gap: within the spread) and slowed their fastest paths by 0.4 and 2.5 %
+    (narrow_gap's is quicker).  The thesis scene's
     least energy varies widely across seeds and variants (a range of 23-30 J over 5
     seeds; its straight line runs through an obstacle), so its medians decide little.
     At 0.01 instead of 0.05 for the energy end's passes (shelf): 552 / 0.896 s /
