@@ -101,7 +101,7 @@ def test_trees_population_is_the_straight_one_without_trees(hybrid, robot64):
 
 
 HYBRID_TINY = ["--methods", "hybrid", "--hybrid.refine_every", "2", "--hybrid.refine_steps", "2",
-               "--hybrid.extreme_steps", "2"]
+               "--hybrid.extreme_steps", "2", "--hybrid.energy_start_steps", "3"]  # quick's start: 100
 
 
 def test_hybrid_runs_in_the_sweep_on_a_random_scene(tmp_path, capsys):
@@ -109,14 +109,15 @@ def test_hybrid_runs_in_the_sweep_on_a_random_scene(tmp_path, capsys):
     code, err = run_main(TINY + HYBRID_TINY + ["--scenes", "random:5", "--seeds", "0,1", "--out", str(out)], capsys)
     assert code == 0, err
     summary = json.loads((out / "summary.json").read_text())
-    config = HybridConfig(refine_every=2, refine_steps=2, extreme_steps=2)
+    config = HybridConfig(refine_every=2, refine_steps=2, extreme_steps=2, energy_start_steps=3)
     plain, gradient = refinement_cost(6, 2, 0, 6, config)   # P = 6, 6 generations (TINY)
     assert summary["config"]["hybrid"] == {**vars(config), "extreme_step_size": list(config.extreme_step_size)}
     assert [r["seed"] for r in summary["runs"]] == [0, 1]
     for run in summary["runs"]:
         assert run["method"] == "hybrid" and run["scene"] == "random5"
-        # P (1 + G) of MOEA/D; the first pass: 6 rows x 2 steps; boundary passes before t = 2, 4: 2 rows x 2 steps
-        assert plain == 6 + 2 * 2 and gradient == 6 * 2 + 2 * 2 * 2
+        # P (1 + G) of MOEA/D; the first pass: 6 rows x 2 steps; the energy start: 1 row x 3 steps;
+        # boundary passes before t = 2, 4: 2 rows x 2 steps
+        assert plain == 6 + 1 + 2 * 2 and gradient == 6 * 2 + 3 + 2 * 2 * 2
         assert run["evaluations"] == 6 * 7 + plain and run["gradient_evaluations"] == gradient
         assert run["hypervolume"] >= 0 and all(len(point) == 2 for point in run["front"])
     assert (out / "paths" / "hybrid-random5-seed0.npz").exists()
@@ -147,14 +148,16 @@ def test_bad_hybrid_settings_exit_2_with_one_line(tmp_path, capsys, args, messag
 def test_presets_with_27_waypoints_give_the_fast_end_a_finer_rate():
     """thesis and large (N = 27) carry config.HYBRID_N27 (a finer fast-end rate, the fast
     and the energy start), which another hybrid override keeps and an extreme_step_size
-    override replaces; quick keeps the default (no start copies)."""
+    override replaces; quick (N = 8) carries config.HYBRID_N8 (the default rates, an
+    energy start of 100 steps, no fast start)."""
     for preset in ("thesis", "large"):
         cfg = config_lib.build(preset, None, ["--hybrid.extreme_steps", "7"])
         assert cfg.n_waypoints == 27 and cfg.hybrid.extreme_steps == 7
         assert cfg.hybrid.extreme_step_size == (0.003, 0.05) and cfg.hybrid.fast_start_steps == 300
         assert cfg.hybrid.energy_start_steps == 300
     quick = config_lib.build("quick", None, []).hybrid
-    assert quick.extreme_step_size == (0.01, 0.05) and quick.fast_start_steps == quick.energy_start_steps == 0
+    assert quick.extreme_step_size == (0.01, 0.05) and quick.fast_start_steps == 0
+    assert quick.energy_start_steps == 100
     overridden = config_lib.build("thesis", None, ["--hybrid.extreme_step_size", "0.02,0.04"])
     assert overridden.hybrid.extreme_step_size == (0.02, 0.04)
 

@@ -107,6 +107,16 @@ def _to_plain(value):
 # ---------------------------------------------------------------------------- presets
 
 
+# hybrid at N = 8 (the quick preset): an energy start of 100 steps (energy_start_steps, as
+# HYBRID_N27's 300 below), no fast start.  Without it benchmarks.methods (preset quick,
+# seeds 0-4, this CPU, 2026-12-21) missed one target, shelf's least energy (20.82 against
+# incremental's 20.66 J).  Equal evaluations at one r, without -> with, hypervolume /
+# fastest s / least J: thesis 4310 / 1.409 / 79.0 -> 4289 / 1.417 / 79.4; shelf 559 /
+# 0.958 / 20.82 -> 559 / 0.964 / 20.42 (lower on 3 of 5 seeds); narrow_gap 516 / 0.820 /
+# 16.59 -> 517 / 0.804 / 16.61 (README, the hybrid method: every target met since).
+HYBRID_N8 = HybridConfig(energy_start_steps=100)
+
+
 def quick() -> SweepConfig:
     """Every method on the thesis scene at a small budget: minutes on a 2-core CPU."""
     return SweepConfig(
@@ -117,6 +127,7 @@ def quick() -> SweepConfig:
         n_waypoints=8,
         problem=ProblemConfig(samples_per_segment=4),
         planner_trees=32,
+        hybrid=HYBRID_N8,
     )
 
 

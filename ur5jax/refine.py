@@ -46,7 +46,8 @@ method's loop, MOEA/D generations (ur5jax.optim) with two kinds of pass:
   (the torque and speed limits), where variation alone converges slowly; they also fix
   the front's ends.  benchmarks/methods.py measures both
   kinds of pass by leaving each out;
-- with `fast_start_steps` / `energy_start_steps` (the presets with N = 27), before
+- with `fast_start_steps` / `energy_start_steps` (the presets with N = 27; at N = 8 the
+  energy start alone), before
   generation 0 a copy of the fastest / the least-energy subproblem takes that many
   steps at its end's rate, its visited points entering only the archive and the ideal
   point, and every boundary pass first lets that subproblem take the archive's best
@@ -145,7 +146,9 @@ class HybridConfig:
     seeds; its straight line runs through an obstacle), so its medians decide little.
     At 0.01 instead of 0.05 for the energy end's passes (shelf): 552 / 0.896 s /
     21.1 J, so that rate stays.
-    `config.HYBRID_N27` sets 300.
+    `config.HYBRID_N27` sets 300, `config.HYBRID_N8` (preset quick) 100: at N = 8 it
+    lowered shelf's least energy from 20.82 to 20.42 J (incremental's: 20.66 J), the
+    other scenes' medians within the seeds' spread (config.py).
     constraint: one of CONSTRAINT_TREATMENTS.  penalty: rho, the weight of the violation
     (cv is O(1) for a clear violation, g spans about 1 across the front).
     step_size 0.05 rather than 0.02 (measured while it drove the boundary passes too):
