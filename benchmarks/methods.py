@@ -263,7 +263,7 @@ def next_chunk_fits(spent: float, chunk_s: list[float], seconds: float) -> bool:
     (a boundary pass makes its chunk slower).  The first chunk bounds it only while no
     other has run: it holds hybrid's pass over every subproblem and the start copies,
     which never come again (one NVIDIA H200, `thesis`, solved from two runs' mean chunk
-    times: about 0.65 s against 0.022 s for a later one, and with it as the bound hybrid
+    times: about 0.64 s against 0.022 s for a later one, and with it as the bound hybrid
     stopped at 1.6 s of W = 2.3 s)."""
     return spent + max(chunk_s[1:] or chunk_s[:1] or [0.0]) <= seconds
 
