@@ -138,6 +138,21 @@ def test_differentiable(robot64, thesis):
     assert float(grad[-1]) == pytest.approx(fd, rel=1e-4)
 
 
+def test_peak_is_the_max_differentiated_through_the_first_maximum():
+    """problem.peak: jnp.max's value; its derivative is jnp.max's where the maximum is
+    unique, and all of it goes to the first of tied maxima (jnp.max shares it)."""
+    a = jnp.asarray([[0.3, -1.0, 2.0], [0.7, 4.0, 2.0], [0.1, 4.0, 1.0]])
+    np.testing.assert_array_equal(np.asarray(problem.peak(a)), np.asarray(jnp.max(a, axis=0)))
+    assert float(problem.peak(jnp.asarray([[-2.0], [-3.0]]), 0.0)[0]) == 0.0   # initial, as jnp.max's
+    tangent = jnp.asarray([[1.0, 10.0, 100.0], [2.0, 20.0, 200.0], [3.0, 30.0, 300.0]])
+    _, ours = jax.jvp(problem.peak, (a,), (tangent,))
+    _, theirs = jax.jvp(lambda v: jnp.max(v, axis=0), (a,), (tangent,))
+    np.testing.assert_allclose(np.asarray(ours), [2.0, 20.0, 100.0])       # rows 1, 1 (first of the tie), 0
+    np.testing.assert_allclose(np.asarray(theirs), [2.0, 25.0, 150.0])     # column 1: (20 + 30) / 2; column 2: (100 + 200) / 2
+    np.testing.assert_allclose(np.asarray(jax.grad(lambda v: jnp.sum(problem.peak(v) ** 2))(a)),
+                               [[0, 0, 4.0], [1.4, 8.0, 0], [0, 0, 0]])
+
+
 def test_config_rejects_bad_values():
     with pytest.raises(ValueError, match="energy"):
         problem.ProblemConfig(energy="signed")

@@ -32,6 +32,7 @@ loop over individuals or samples, differentiable with jax.grad.
 from __future__ import annotations
 
 import dataclasses
+import functools
 from typing import Callable, NamedTuple
 
 import jax
@@ -136,6 +137,31 @@ def trajectory(robot: Robot, encoding: Encoding, config: ProblemConfig, x) -> Tr
     return Trajectory(s.t, s.q, s.qd, s.qdd, tau, s.weights, waypoints, intervals, rots, poss)
 
 
+@functools.partial(jax.custom_jvp, nondiff_argnums=(1,))
+def peak(a, initial=None):
+    """max over axis 0 (`jnp.max(a, axis=0, initial=initial)`), differentiated through the
+    first maximum (argmax), a subgradient of the max.
+
+    jnp.max's own derivative finds the maxima again by comparing the operand with the
+    result for equality and divides by their count; where the compiled backward pass
+    computes the operand a second time with another rounding no entry is equal and it
+    gives 0 / 0 = NaN: XLA's CPU backend at --xla_backend_optimization_level=0 did so for
+    the peak motor torque (the gradient of every constraint NaN).  Here the derivative
+    only indexes, so it stays finite whatever the compiler does; the value is jnp.max's.
+    Where entries tie, jnp.max shares the derivative equally, this gives it all to the
+    first.  `initial` bounds the value from below: use it only where a >= initial (the
+    derivative ignores it).
+    """
+    return jnp.max(a, axis=0, initial=initial)
+
+
+@peak.defjvp
+def _peak_jvp(initial, primals, tangents):
+    (a,), (da,) = primals, tangents
+    first = jnp.argmax(a, axis=0, keepdims=True)
+    return peak(a, initial), jnp.take_along_axis(da, first, axis=0)[0]
+
+
 def _excess(value, limit):
     """Normalised violation max(0, value / limit - 1), summed over joints (SPEC.md 6)."""
     return jnp.sum(jnp.maximum(0.0, value / limit - 1.0))
@@ -161,28 +187,28 @@ def score_trajectory(robot: Robot, scene: Scene, config: ProblemConfig, traj: Tr
         rho * drive["gear_efficiency"]
     )  # (4-4), (S, 6)
     motor_rms = _safe_root(jnp.sum(w[:, None] * motor_torque**2, axis=0) / duration, 2)  # (6,) (4-5)
-    motor_peak = jnp.max(jnp.abs(motor_torque), axis=0)  # (4-6)
-    speed = jnp.max(jnp.abs(traj.qd), axis=0) * rho  # (6,) rad/s at the motor = gear input
+    motor_peak = peak(jnp.abs(motor_torque))  # (4-6)
+    speed = peak(jnp.abs(traj.qd)) * rho  # (6,) rad/s at the motor = gear input
     gear_mean = _safe_root(jnp.sum(w[:, None] * jnp.abs(traj.tau) ** 3, axis=0) / duration, 3)  # (4-8)
-    gear_peak = jnp.max(jnp.abs(traj.tau), axis=0)  # (4-9)
+    gear_peak = peak(jnp.abs(traj.tau))  # (4-9)
 
     seg_a, seg_b = capsules_from_poses(robot, traj.body_rot, traj.body_pos)  # (S, C, 3) each
     distance = jax.vmap(
         lambda a, b: collision.pairwise_signed_distance(a, b, robot.capsule_radius, scene.centres, scene.radii, scene.mask)
     )(seg_a, seg_b)  # (S, C, M)
-    penetration = jnp.sum(jnp.max(jnp.maximum(0.0, -distance), axis=0, initial=0.0))
+    penetration = jnp.sum(peak(jnp.maximum(0.0, -distance), 0.0))
     below = jax.vmap(
         lambda a, b: collision.floor_depth(a, b, robot.capsule_radius, robot.capsule_floor_exempt, floor_height=scene.floor_height)
     )(seg_a, seg_b)  # (S, C)
-    floor = jnp.sum(jnp.max(below, axis=0))
+    floor = jnp.sum(peak(below))
 
     width = robot.joint_upper - robot.joint_lower
     over = jnp.maximum(traj.q - robot.joint_upper, robot.joint_lower - traj.q)  # (S, 6)
-    bounds = jnp.sum(jnp.maximum(0.0, jnp.max(over, axis=0)) / width)
+    bounds = jnp.sum(jnp.maximum(0.0, peak(over)) / width)
 
     if config.manipulability:
         m = jax.vmap(lambda q: kinematics.manipulability(robot, q))(traj.q)  # (S,)
-        manip = jnp.maximum(0.0, 1.0 - jnp.min(m) / config.min_manipulability)
+        manip = jnp.maximum(0.0, 1.0 + peak(-m) / config.min_manipulability)
     else:
         manip = jnp.zeros((), duration.dtype)
 
