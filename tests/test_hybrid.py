@@ -130,6 +130,7 @@ def test_hybrid_runs_in_the_sweep_on_a_random_scene(tmp_path, capsys):
     (["--hybrid.refine_every", "0"], "hybrid: refine_every must be an integer >= 1"),
     (["--hybrid.fast_start_steps", "-1"], "hybrid: fast_start_steps must be an integer >= 0"),
     (["--hybrid.energy_start_steps", "-2"], "hybrid: energy_start_steps must be an integer >= 0"),
+    (["--hybrid.fast_start_copies", "0"], "hybrid: fast_start_copies must be an integer >= 1"),
     (["--hybrid.constraint", "barrier"], "hybrid: constraint must be one of augmented_lagrangian, penalty"),
     (["--hybrid.penalty", "0"], "hybrid: penalty must be a positive finite number"),
     (["--hybrid.extreme_step_size", "0.01,0"], "hybrid: extreme_step_size must be a positive finite number"),
@@ -147,14 +148,14 @@ def test_bad_hybrid_settings_exit_2_with_one_line(tmp_path, capsys, args, messag
 
 def test_presets_with_27_waypoints_give_the_fast_end_a_finer_rate():
     """thesis and large (N = 27) carry config.HYBRID_N27 (a finer fast-end rate, the fast
-    and the energy start), which another hybrid override keeps and an extreme_step_size
+    (four copies) and the energy start), which another hybrid override keeps and an extreme_step_size
     override replaces; quick (N = 8) carries config.HYBRID_N8 (the default rates, an
     energy start of 100 steps, no fast start)."""
     for preset in ("thesis", "large"):
         cfg = config_lib.build(preset, None, ["--hybrid.extreme_steps", "7"])
         assert cfg.n_waypoints == 27 and cfg.hybrid.extreme_steps == 7
         assert cfg.hybrid.extreme_step_size == (0.003, 0.05) and cfg.hybrid.fast_start_steps == 300
-        assert cfg.hybrid.energy_start_steps == 300
+        assert cfg.hybrid.energy_start_steps == 300 and cfg.hybrid.fast_start_copies == 4
     quick = config_lib.build("quick", None, []).hybrid
     assert quick.extreme_step_size == (0.01, 0.05) and quick.fast_start_steps == 0
     assert quick.energy_start_steps == 100

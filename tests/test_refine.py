@@ -21,7 +21,7 @@ import ur5jax
 from ur5jax import methods, optim, problem
 from ur5jax.optim import moead
 from ur5jax.refine import (HybridConfig, boundary_subproblems, descend, inject_archive, refine_state,
-                           refinement_cost)
+                           refinement_cost, start_rows)
 from ur5jax.refine import run as run_hybrid
 from ur5jax.scene import get_scene
 
@@ -239,15 +239,17 @@ def test_run_places_the_passes_and_resumes_exactly():
     np.testing.assert_array_equal(np.asarray(boundary_subproblems(state.weights)), [P - 1, 0])
 
 
-@pytest.mark.parametrize("fast_start, energy_start", [(0, 0), (11, 0), (0, 5), (11, 5)])
-def test_refinement_cost_counts_the_passes(fast_start, energy_start):
+@pytest.mark.parametrize("fast_start, energy_start, fast_copies",
+                         [(0, 0, 1), (11, 0, 1), (0, 5, 1), (11, 5, 1), (11, 5, 3), (0, 5, 3)])
+def test_refinement_cost_counts_the_passes(fast_start, energy_start, fast_copies):
     config = HybridConfig(refine_every=3, refine_steps=4, extreme_steps=7, fast_start_steps=fast_start,
-                          energy_start_steps=energy_start)
+                          fast_start_copies=fast_copies, energy_start_steps=energy_start)
 
     def by_hand(start, generations):
         first = [t for t in range(start, start + generations) if t == 0]
         boundary = [t for t in range(start, start + generations) if t > 0 and t % 3 == 0]
-        copies = [steps for steps in (fast_start, energy_start) if steps]   # one row each: its steps, its last point
+        # each copy a row: its steps with gradients, its last point plain; no fast copies without a fast start
+        copies = [steps for steps in [fast_start] * fast_copies + [energy_start] if steps]
         return (10 * len(first) + len(copies) * len(first) + 2 * len(boundary),
                 40 * len(first) + sum(copies) * len(first) + 14 * len(boundary))
 
@@ -255,8 +257,9 @@ def test_refinement_cost_counts_the_passes(fast_start, energy_start):
         assert refinement_cost(10, 2, start, generations, config) == by_hand(start, generations)
 
 
-@pytest.mark.parametrize("fast_start, energy_start", [(6, 0), (0, 6), (6, 4)])
-def test_start_copies_refine_into_the_archive_and_boundary_passes_inject_them(fast_start, energy_start):
+@pytest.mark.parametrize("fast_start, energy_start, fast_copies", [(6, 0, 1), (0, 6, 1), (6, 4, 1), (6, 4, 3)])
+def test_start_copies_refine_into_the_archive_and_boundary_passes_inject_them(fast_start, energy_start,
+                                                                              fast_copies):
     """fast_start_steps / energy_start_steps: before generation 0 a copy of the boundary
     subproblem of objective 0 / 1 (the fastest path / the least energy) descends at that
     end's rate; the population keeps its rows, the archive gets the visited points; the
@@ -265,7 +268,8 @@ def test_start_copies_refine_into_the_archive_and_boundary_passes_inject_them(fa
     the copies."""
     state, options = toy_state()
     config = HybridConfig(refine_every=2, refine_steps=2, extreme_steps=3, step_size=0.1,
-                          extreme_step_size=(0.3, 0.02), fast_start_steps=fast_start, energy_start_steps=energy_start)
+                          extreme_step_size=(0.3, 0.02), fast_start_steps=fast_start,
+                          fast_start_copies=fast_copies, energy_start_steps=energy_start)
     lower, upper = jnp.asarray(LOWER), jnp.asarray(UPPER)
     whole, _ = run_hybrid(state, 0, toy, lower, upper, generations=4, options=options, config=config)
     plain, _ = run_hybrid(state, 0, toy, lower, upper, generations=4, options=options,
@@ -276,10 +280,16 @@ def test_start_copies_refine_into_the_archive_and_boundary_passes_inject_them(fa
     started = [k for k, steps in enumerate((fast_start, energy_start)) if steps]
     by_hand = one_pass(state, toy, lower, upper, options, config, 2)
     for k in started:
-        copy = one_pass(by_hand, toy, lower, upper, options, config, (fast_start, energy_start)[k], ends[k:k + 1],
-                        jnp.asarray([(0.3, 0.02)[k]]))
-        for name in ("x", "f"):     # the copy moved, and its row stays out of the population
-            assert not np.array_equal(np.asarray(getattr(copy, name)), np.asarray(getattr(by_hand, name)))
+        copies = fast_copies if k == 0 else 1
+        # the boundary subproblem's row, then its neighbours on the weight lattice (ends: [P - 1, 0])
+        rows = jnp.asarray([P - 1 - j for j in range(copies)] if k == 0 else [0])
+        np.testing.assert_array_equal(np.asarray(start_rows(state.weights, k, copies)), np.asarray(rows))
+        as_end = by_hand._replace(weights=by_hand.weights.at[rows].set(by_hand.weights[ends[k]]))
+        copy = one_pass(as_end, toy, lower, upper, options, config, (fast_start, energy_start)[k], rows,
+                        jnp.full(rows.shape, (0.3, 0.02)[k]))
+        for name in ("x", "f"):     # each copy moved, and their rows stay out of the population
+            assert not np.any(np.all(np.asarray(getattr(copy, name))[np.asarray(rows)]
+                                     == np.asarray(getattr(by_hand, name))[np.asarray(rows)], axis=1))
         by_hand = by_hand._replace(archive=copy.archive, ideal=copy.ideal)
     for t in range(4):
         if t == 2:
@@ -292,6 +302,11 @@ def test_start_copies_refine_into_the_archive_and_boundary_passes_inject_them(fa
         np.testing.assert_allclose(np.asarray(getattr(whole, name)), np.asarray(getattr(by_hand, name)), rtol=1e-9,
                                    atol=1e-12)
     assert np.max(np.abs(np.asarray(plain.x) - np.asarray(whole.x))) > 1e-6
+    if fast_copies > 1:   # the copies beside the boundary one reach the archive: not the run with one copy
+        one, _ = run_hybrid(state, 0, toy, lower, upper, generations=1, options=options,
+                            config=dataclasses.replace(config, fast_start_copies=1))
+        mine, _ = run_hybrid(state, 0, toy, lower, upper, generations=1, options=options, config=config)
+        assert not np.array_equal(np.asarray(one.archive.x), np.asarray(mine.archive.x))
 
 
 def test_inject_archive_takes_only_a_better_point():

@@ -144,7 +144,11 @@ def quick() -> SweepConfig:
 # before -> after: shelf 493 -> 551, 26.1 -> 21.0 J (incremental: 23.7 J), 0.911 -> 0.906 s;
 # narrow_gap 477 -> 491, 18.8 -> 17.7 J, 0.811 -> 0.808 s (two_layer: 0.825 s; rerun 2026-12-21); thesis 4112
 # -> 4045, 91.4 -> 95.2 J, 1.370 s both (refine.HybridConfig has the straight row alone).
-HYBRID_N27 = HybridConfig(extreme_step_size=(0.003, 0.05), fast_start_steps=300, energy_start_steps=300)
+# Four fast-start copies (fast_start_copies; refine.HybridConfig has the A/B): narrow_gap,
+# seeds 0-4, equal evaluations at r = 4.5 (this CPU, 2026-12-21), 1 -> 4 -> 8 copies:
+# hypervolume 491 -> 496 -> 491, fastest 0.808 -> 0.787 -> 0.787 s, least 17.7 -> 17.6 -> 17.6 J.
+HYBRID_N27 = HybridConfig(extreme_step_size=(0.003, 0.05), fast_start_steps=300, fast_start_copies=4,
+                          energy_start_steps=300)
 
 
 def thesis() -> SweepConfig:

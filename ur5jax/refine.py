@@ -48,8 +48,9 @@ method's loop, MOEA/D generations (ur5jax.optim) with two kinds of pass:
   kinds of pass by leaving each out;
 - with `fast_start_steps` / `energy_start_steps` (the presets with N = 27; at N = 8 the
   energy start alone), before
-  generation 0 a copy of the fastest / the least-energy subproblem takes that many
-  steps at its end's rate, its visited points entering only the archive and the ideal
+  generation 0 copies of the fastest (`fast_start_copies` of them, from the solutions of
+  the subproblems next to it) / a copy of the least-energy subproblem take that many
+  steps at its end's rate, their visited points entering only the archive and the ideal
   point, and every boundary pass first lets that subproblem take the archive's best
   point for it where that is better under CDP (archive injection, `inject_archive`).
 Nothing here knows about robots: `evaluate` is any differentiable population evaluator
@@ -124,6 +125,17 @@ class HybridConfig:
     from generation refine_every: 4077, 96.1 J, 1.370 s; the copy left in the archive
     without injection: 4037, 98.6 J, 1.414 s (it stays where its steps left it, while
     the injected one is refined by every boundary pass).  `config.HYBRID_N27` sets 300.
+    fast_start_copies: how many such copies, each `fast_start_steps` steps on the fastest
+    subproblem's weights: the boundary subproblem's solution and those of the
+    fast_start_copies - 1 subproblems next to it (`start_rows`; in the "trees" first
+    population the next shortest tree paths, each a little slower), so that the archive,
+    and through it the fast end, gets the quickest of several shapes as timed by descent
+    rather than by their length.  At N = 27 the shortest tree path was not the quickest
+    one: benchmarks.methods --full, narrow_gap, seeds 0-4, equal evaluations at r = 4.5
+    (this CPU, 2026-12-21), 1 -> 4 -> 8 copies: fastest 0.808 -> 0.787 -> 0.787 s (per
+    seed 0.837 / 0.798 / 0.787 / 0.808 / 0.843 -> 0.780 / 0.804 / 0.787 / 0.808 / 0.778
+    with 4), hypervolume 491 -> 496 -> 491 (1410 -> 1350 -> 1270 generations), least
+    energy 17.7 -> 17.6 -> 17.6 J.  `config.HYBRID_N27` sets 4.
     energy_start_steps: the same for the second objective's boundary subproblem (the
     least energy), whose row the "trees" first population keeps on the straight line
     (methods.STRAIGHT_ROWS).  At N = 27 with 64 trees the straight line was otherwise
@@ -162,6 +174,7 @@ class HybridConfig:
     refine_steps: int = 5
     extreme_steps: int = 40
     fast_start_steps: int = 0
+    fast_start_copies: int = 1
     energy_start_steps: int = 0
     step_size: float = 0.05
     extreme_step_size: tuple[float, ...] = (0.01, 0.05)
@@ -173,6 +186,7 @@ class HybridConfig:
         _count("refine_steps", self.refine_steps, 1)
         _count("extreme_steps", self.extreme_steps, 1)
         _count("fast_start_steps", self.fast_start_steps, 0)
+        _count("fast_start_copies", self.fast_start_copies, 1)
         _count("energy_start_steps", self.energy_start_steps, 0)
         for name in ("step_size", "penalty"):
             _positive(name, getattr(self, name))
@@ -186,8 +200,13 @@ class HybridConfig:
 
     @property
     def start_steps(self) -> tuple[int, int]:
-        """Steps of the start copies of the boundary subproblems, per objective (0: none)."""
+        """Steps of each start copy of the boundary subproblems, per objective (0: none)."""
         return self.fast_start_steps, self.energy_start_steps
+
+    @property
+    def start_copies(self) -> tuple[int, int]:
+        """Start copies per objective where its start is on (`start_rows`), else 0."""
+        return tuple(copies if steps else 0 for steps, copies in zip(self.start_steps, (self.fast_start_copies, 1)))
 
 
 class Iterates(NamedTuple):
@@ -358,6 +377,14 @@ def boundary_subproblems(weights: Array) -> Array:
     return jnp.argmax(weights, axis=0).astype(jnp.int32)
 
 
+def start_rows(weights: Array, objective: int, copies: int) -> Array:
+    """(copies,) int32: the subproblems whose solutions start the copies of objective's
+    boundary subproblem, that one first and then the nearest by weight vector (Euclidean),
+    ties by index."""
+    boundary = weights[boundary_subproblems(weights)[objective]]
+    return jnp.argsort(jnp.sum((weights - boundary) ** 2, axis=1), stable=True)[:copies].astype(jnp.int32)
+
+
 def refine_state(state: moead.MOEADState, evaluate: Evaluate, lower: Array, upper: Array,
                  options: moead.MOEADOptions, config: HybridConfig, steps: int, rows=None,
                  step_size=None) -> moead.MOEADState:
@@ -468,9 +495,11 @@ def _run(state, start, arrays, static, lower, upper, generations, options, confi
 
     def first_pass(state):
         state = refine_state(state, evaluate, lower, upper, options, config, config.refine_steps)
-        for k in started:  # a copy of boundary subproblem k; only its archive and ideal are kept
-            copy = refine_state(state, evaluate, lower, upper, options, config, starts[k], ends[k:k + 1],
-                                end_rates[k:k + 1])
+        for k in started:  # copies of boundary subproblem k; only their archive and ideal are kept
+            rows = start_rows(state.weights, k, config.start_copies[k])
+            as_end = state._replace(weights=state.weights.at[rows].set(state.weights[ends[k]]))
+            copy = refine_state(as_end, evaluate, lower, upper, options, config, starts[k], rows,
+                                jnp.full(rows.shape, end_rates[k]))
             state = state._replace(archive=copy.archive, ideal=copy.ideal)  # z*: every point evaluated
         return state
 
@@ -492,12 +521,14 @@ def refinement_cost(population: int, objectives: int, start: int, generations: i
                     config: HybridConfig) -> tuple[int, int]:
     """(plain evaluations, value-and-gradient evaluations), in rows, that `run`'s passes
     spend in generations start .. start + generations - 1: P (S + 1) for the first pass,
-    fast_start_steps + 1 and energy_start_steps + 1 more for the copies of the boundary
-    subproblems (where they are on), m (extreme_steps + 1) for each boundary pass."""
+    fast_start_copies (fast_start_steps + 1) and energy_start_steps + 1 more for the
+    copies of the boundary subproblems (where they are on), m (extreme_steps + 1) for each
+    boundary pass."""
     first = int(start == 0 < generations)
     boundary = len(range(max(start, 1) + (-max(start, 1)) % config.refine_every, start + generations,
                          config.refine_every))
-    starts = [steps for steps in config.start_steps if steps]
-    plain = population * first + first * len(starts) + objectives * boundary
-    return plain, (population * config.refine_steps * first + first * sum(starts)
+    copies = config.start_copies
+    plain = population * first + first * sum(copies) + objectives * boundary
+    return plain, (population * config.refine_steps * first
+                   + first * sum(c * steps for c, steps in zip(copies, config.start_steps))
                    + objectives * config.extreme_steps * boundary)
