@@ -1,6 +1,10 @@
 """The path evaluator against the NumPy + MuJoCo C reference (benchmarks/reference_evaluator.py)."""
 
 import dataclasses
+import os
+import subprocess
+import sys
+import textwrap
 
 import jax
 import jax.numpy as jnp
@@ -151,6 +155,37 @@ def test_peak_is_the_max_differentiated_through_the_first_maximum():
     np.testing.assert_allclose(np.asarray(theirs), [2.0, 25.0, 150.0])     # column 1: (20 + 30) / 2; column 2: (100 + 200) / 2
     np.testing.assert_allclose(np.asarray(jax.grad(lambda v: jnp.sum(problem.peak(v) ** 2))(a)),
                                [[0, 0, 4.0], [1.4, 8.0, 0], [0, 0, 0]])
+
+
+GRADIENT_AT_O0 = textwrap.dedent("""
+    import jax, jax.numpy as jnp, numpy as np
+    jax.config.update("jax_enable_x64", True)
+    import ur5jax
+    from ur5jax import encodings, problem
+    from ur5jax.scene import load_scene
+    robot = ur5jax.load_robot(dtype=jnp.float64)
+    scene = load_scene(robot, "thesis")
+    enc = encodings.make_encoding("direct", 3, scene.q_start, scene.q_goal)
+    slow = np.asarray(encodings.initial_guess(enc, 4.0))
+    x = np.clip(slow + np.random.default_rng(0).normal(0, 0.3, slow.shape), enc.lower, enc.upper)
+    cfg = problem.ProblemConfig(samples_per_segment=4)
+    def fn(v):
+        scores = problem.score(robot, scene, enc, cfg, v)
+        return scores.objectives[1] + scores.violation
+    print(bool(np.all(np.isfinite(np.asarray(jax.jit(jax.grad(fn))(jnp.asarray(x)))))))
+""")
+
+
+def test_gradient_is_finite_at_the_cpu_backends_lowest_optimisation_level():
+    """The wiggly path of test_differentiable with XLA's CPU code at LLVM level 0: with
+    jnp.max in place of problem.peak every entry of this gradient was NaN (0 / 0 in
+    jnp.max's derivative, which finds the maxima by equality), at level 2 finite."""
+    env = {key: value for key, value in os.environ.items() if key != "JAX_COMPILATION_CACHE_DIR"}
+    env["XLA_FLAGS"] = f"{env.get('XLA_FLAGS', '')} --xla_backend_optimization_level=0".strip()
+    done = subprocess.run([sys.executable, "-c", GRADIENT_AT_O0], env=env, capture_output=True, text=True,
+                          timeout=300)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert done.stdout.split()[-1] == "True", done.stdout
 
 
 def test_config_rejects_bad_values():
