@@ -255,6 +255,11 @@ def test_refinement_cost_counts_the_passes(fast_start, energy_start, fast_copies
 
     for start, generations in [(0, 0), (0, 1), (0, 3), (0, 4), (0, 10), (1, 2), (2, 5), (3, 1), (4, 2), (5, 9)]:
         assert refinement_cost(10, 2, start, generations, config) == by_hand(start, generations)
+    if fast_start:   # more copies than subproblems: start_rows gives each row once, and the cost counts P
+        many = dataclasses.replace(config, fast_start_copies=25)
+        assert len(start_rows(jnp.stack([jnp.linspace(0, 1, 10), 1 - jnp.linspace(0, 1, 10)], 1), 0, 25)) == 10
+        assert refinement_cost(10, 2, 0, 1, many) == refinement_cost(10, 2, 0, 1, dataclasses.replace(
+            config, fast_start_copies=10))
 
 
 @pytest.mark.parametrize("fast_start, energy_start, fast_copies", [(6, 0, 1), (0, 6, 1), (6, 4, 1), (6, 4, 3)])

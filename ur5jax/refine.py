@@ -521,13 +521,13 @@ def refinement_cost(population: int, objectives: int, start: int, generations: i
                     config: HybridConfig) -> tuple[int, int]:
     """(plain evaluations, value-and-gradient evaluations), in rows, that `run`'s passes
     spend in generations start .. start + generations - 1: P (S + 1) for the first pass,
-    fast_start_copies (fast_start_steps + 1) and energy_start_steps + 1 more for the
+    fast_start_copies (at most P) x (fast_start_steps + 1) and energy_start_steps + 1 more for the
     copies of the boundary subproblems (where they are on), m (extreme_steps + 1) for each
     boundary pass."""
     first = int(start == 0 < generations)
     boundary = len(range(max(start, 1) + (-max(start, 1)) % config.refine_every, start + generations,
                          config.refine_every))
-    copies = config.start_copies
+    copies = [min(c, population) for c in config.start_copies]  # start_rows gives at most P rows
     plain = population * first + first * sum(copies) + objectives * boundary
     return plain, (population * config.refine_steps * first
                    + first * sum(c * steps for c, steps in zip(copies, config.start_steps))
