@@ -289,9 +289,9 @@ def test_start_copies_refine_into_the_archive_and_boundary_passes_inject_them(fa
         # the boundary subproblem's row, then its neighbours on the weight lattice (ends: [P - 1, 0])
         rows = jnp.asarray([P - 1 - j for j in range(copies)] if k == 0 else [0])
         np.testing.assert_array_equal(np.asarray(start_rows(state.weights, k, copies)), np.asarray(rows))
-        as_end = by_hand._replace(weights=by_hand.weights.at[rows].set(by_hand.weights[ends[k]]))
-        copy = one_pass(as_end, toy, lower, upper, options, config, (fast_start, energy_start)[k], rows,
-                        jnp.full(rows.shape, (0.3, 0.02)[k]))
+        copy = one_pass(by_hand, toy, lower, upper, options, config, (fast_start, energy_start)[k], rows,
+                        jnp.full(rows.shape, (0.3, 0.02)[k]),
+                        jnp.tile(by_hand.weights[ends[k]], (copies, 1)))   # every copy on the boundary's weights
         for name in ("x", "f"):     # each copy moved, and their rows stay out of the population
             assert not np.any(np.all(np.asarray(getattr(copy, name))[np.asarray(rows)]
                                      == np.asarray(getattr(by_hand, name))[np.asarray(rows)], axis=1))

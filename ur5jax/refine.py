@@ -380,14 +380,15 @@ def boundary_subproblems(weights: Array) -> Array:
 def start_rows(weights: Array, objective: int, copies: int) -> Array:
     """(copies,) int32: the subproblems whose solutions start the copies of objective's
     boundary subproblem, that one first and then the nearest by weight vector (Euclidean),
-    ties by index."""
+    ties by index: the boundary row of `moead.neighbourhoods(weights, copies)`, which is
+    NumPy for MOEA/D's set-up, here on the traced weights and not capped at T."""
     boundary = weights[boundary_subproblems(weights)[objective]]
     return jnp.argsort(jnp.sum((weights - boundary) ** 2, axis=1), stable=True)[:copies].astype(jnp.int32)
 
 
 def refine_state(state: moead.MOEADState, evaluate: Evaluate, lower: Array, upper: Array,
                  options: moead.MOEADOptions, config: HybridConfig, steps: int, rows=None,
-                 step_size=None) -> moead.MOEADState:
+                 step_size=None, weights=None) -> moead.MOEADState:
     """One refinement pass of `steps` steps over the subproblems `rows` ((k,) int32,
     distinct; None = all) of a MOEA/D state.
 
@@ -396,10 +397,13 @@ def refine_state(state: moead.MOEADState, evaluate: Evaluate, lower: Array, uppe
     step 2.3), keeps per subproblem the best of its solution and its iterates under the
     replacement's comparison (CDP at the epsilon level of the state's generation), and
     offers every visited point to the archive.  k (S + 1) evaluations, k S of them with
-    gradients.  step_size: (k,) the rows' learning rates, as `descend`.
+    gradients.  step_size: (k,) the rows' learning rates, as `descend`.  weights: (k, m) or (m,)
+    the weight vectors the rows descend on and are compared under (None: their own; the
+    start copies pass the boundary subproblem's).
     """
     rows = jnp.arange(state.x.shape[0]) if rows is None else rows
-    x, f, cv, weights = state.x[rows], state.f[rows], state.cv[rows], state.weights[rows]
+    x, f, cv = state.x[rows], state.f[rows], state.cv[rows]
+    weights = state.weights[rows] if weights is None else jnp.broadcast_to(weights, (rows.shape[0], weights.shape[-1]))
 
     scale = moead.normalisation(state, state.ideal, options)
     visited = descend(evaluate, x, lower, upper, weights, state.ideal - UTOPIA_MARGIN * scale, scale, config, steps,
@@ -497,9 +501,8 @@ def _run(state, start, arrays, static, lower, upper, generations, options, confi
         state = refine_state(state, evaluate, lower, upper, options, config, config.refine_steps)
         for k in started:  # copies of boundary subproblem k; only their archive and ideal are kept
             rows = start_rows(state.weights, k, config.start_copies[k])
-            as_end = state._replace(weights=state.weights.at[rows].set(state.weights[ends[k]]))
-            copy = refine_state(as_end, evaluate, lower, upper, options, config, starts[k], rows,
-                                jnp.full(rows.shape, end_rates[k]))
+            copy = refine_state(state, evaluate, lower, upper, options, config, starts[k], rows,
+                                jnp.full(rows.shape, end_rates[k]), weights=state.weights[ends[k]])
             state = state._replace(archive=copy.archive, ideal=copy.ideal)  # z*: every point evaluated
         return state
 
