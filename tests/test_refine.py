@@ -308,10 +308,10 @@ def test_start_copies_refine_into_the_archive_and_boundary_passes_inject_them(fa
                                    atol=1e-12)
     assert np.max(np.abs(np.asarray(plain.x) - np.asarray(whole.x))) > 1e-6
     if fast_copies > 1:   # the copies beside the boundary one reach the archive: not the run with one copy
-        one, _ = run_hybrid(state, 0, toy, lower, upper, generations=1, options=options,
+        # (the case (6, 4, 1) above has compiled that run: four generations, so the same program)
+        one, _ = run_hybrid(state, 0, toy, lower, upper, generations=4, options=options,
                             config=dataclasses.replace(config, fast_start_copies=1))
-        mine, _ = run_hybrid(state, 0, toy, lower, upper, generations=1, options=options, config=config)
-        assert not np.array_equal(np.asarray(one.archive.x), np.asarray(mine.archive.x))
+        assert not np.array_equal(np.asarray(one.archive.x), np.asarray(whole.archive.x))
 
 
 def test_inject_archive_takes_only_a_better_point():
