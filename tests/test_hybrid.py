@@ -131,6 +131,7 @@ def test_hybrid_runs_in_the_sweep_on_a_random_scene(tmp_path, capsys):
     (["--hybrid.fast_start_steps", "-1"], "hybrid: fast_start_steps must be an integer >= 0"),
     (["--hybrid.energy_start_steps", "-2"], "hybrid: energy_start_steps must be an integer >= 0"),
     (["--hybrid.fast_start_copies", "0"], "hybrid: fast_start_copies must be an integer >= 1"),
+    (["--hybrid.energy_start_copies", "0"], "hybrid: energy_start_copies must be an integer >= 1"),
     (["--hybrid.constraint", "barrier"], "hybrid: constraint must be one of augmented_lagrangian, penalty"),
     (["--hybrid.penalty", "0"], "hybrid: penalty must be a positive finite number"),
     (["--hybrid.extreme_step_size", "0.01,0"], "hybrid: extreme_step_size must be a positive finite number"),
@@ -156,6 +157,7 @@ def test_presets_with_27_waypoints_give_the_fast_end_a_finer_rate():
         assert cfg.n_waypoints == 27 and cfg.hybrid.extreme_steps == 7
         assert cfg.hybrid.extreme_step_size == (0.003, 0.05) and cfg.hybrid.fast_start_steps == 300
         assert cfg.hybrid.energy_start_steps == 300 and cfg.hybrid.fast_start_copies == 4
+        assert cfg.hybrid.energy_start_copies == 1
     quick = config_lib.build("quick", None, []).hybrid
     assert quick.extreme_step_size == (0.01, 0.05) and quick.fast_start_steps == 0
     assert quick.energy_start_steps == 100

@@ -239,17 +239,19 @@ def test_run_places_the_passes_and_resumes_exactly():
     np.testing.assert_array_equal(np.asarray(boundary_subproblems(state.weights)), [P - 1, 0])
 
 
-@pytest.mark.parametrize("fast_start, energy_start, fast_copies",
-                         [(0, 0, 1), (11, 0, 1), (0, 5, 1), (11, 5, 1), (11, 5, 3), (0, 5, 3)])
-def test_refinement_cost_counts_the_passes(fast_start, energy_start, fast_copies):
+@pytest.mark.parametrize("fast_start, energy_start, fast_copies, energy_copies",
+                         [(0, 0, 1, 1), (11, 0, 1, 1), (0, 5, 1, 1), (11, 5, 1, 1), (11, 5, 3, 1), (0, 5, 3, 1),
+                          (0, 5, 1, 2), (11, 5, 3, 2), (11, 0, 1, 2)])
+def test_refinement_cost_counts_the_passes(fast_start, energy_start, fast_copies, energy_copies):
     config = HybridConfig(refine_every=3, refine_steps=4, extreme_steps=7, fast_start_steps=fast_start,
-                          fast_start_copies=fast_copies, energy_start_steps=energy_start)
+                          fast_start_copies=fast_copies, energy_start_steps=energy_start,
+                          energy_start_copies=energy_copies)
 
     def by_hand(start, generations):
         first = [t for t in range(start, start + generations) if t == 0]
         boundary = [t for t in range(start, start + generations) if t > 0 and t % 3 == 0]
-        # each copy a row: its steps with gradients, its last point plain; no fast copies without a fast start
-        copies = [steps for steps in [fast_start] * fast_copies + [energy_start] if steps]
+        # each copy a row: its steps with gradients, its last point plain; no copies of a start that is off
+        copies = [steps for steps in [fast_start] * fast_copies + [energy_start] * energy_copies if steps]
         return (10 * len(first) + len(copies) * len(first) + 2 * len(boundary),
                 40 * len(first) + sum(copies) * len(first) + 14 * len(boundary))
 
@@ -262,9 +264,10 @@ def test_refinement_cost_counts_the_passes(fast_start, energy_start, fast_copies
             config, fast_start_copies=10))
 
 
-@pytest.mark.parametrize("fast_start, energy_start, fast_copies", [(6, 0, 1), (0, 6, 1), (6, 4, 1), (6, 4, 3)])
+@pytest.mark.parametrize("fast_start, energy_start, fast_copies, energy_copies",
+                         [(6, 0, 1, 1), (0, 6, 1, 1), (6, 4, 1, 1), (6, 4, 3, 2)])
 def test_start_copies_refine_into_the_archive_and_boundary_passes_inject_them(fast_start, energy_start,
-                                                                              fast_copies):
+                                                                              fast_copies, energy_copies):
     """fast_start_steps / energy_start_steps: before generation 0 a copy of the boundary
     subproblem of objective 0 / 1 (the fastest path / the least energy) descends at that
     end's rate; the population keeps its rows, the archive gets the visited points; the
@@ -274,7 +277,8 @@ def test_start_copies_refine_into_the_archive_and_boundary_passes_inject_them(fa
     state, options = toy_state()
     config = HybridConfig(refine_every=2, refine_steps=2, extreme_steps=3, step_size=0.1,
                           extreme_step_size=(0.3, 0.02), fast_start_steps=fast_start,
-                          fast_start_copies=fast_copies, energy_start_steps=energy_start)
+                          fast_start_copies=fast_copies, energy_start_steps=energy_start,
+                          energy_start_copies=energy_copies)
     lower, upper = jnp.asarray(LOWER), jnp.asarray(UPPER)
     whole, _ = run_hybrid(state, 0, toy, lower, upper, generations=4, options=options, config=config)
     plain, _ = run_hybrid(state, 0, toy, lower, upper, generations=4, options=options,
@@ -285,9 +289,9 @@ def test_start_copies_refine_into_the_archive_and_boundary_passes_inject_them(fa
     started = [k for k, steps in enumerate((fast_start, energy_start)) if steps]
     by_hand = one_pass(state, toy, lower, upper, options, config, 2)
     for k in started:
-        copies = fast_copies if k == 0 else 1
+        copies = (fast_copies, energy_copies)[k]
         # the boundary subproblem's row, then its neighbours on the weight lattice (ends: [P - 1, 0])
-        rows = jnp.asarray([P - 1 - j for j in range(copies)] if k == 0 else [0])
+        rows = jnp.asarray([P - 1 - j for j in range(copies)] if k == 0 else list(range(copies)))
         np.testing.assert_array_equal(np.asarray(start_rows(state.weights, k, copies)), np.asarray(rows))
         copy = one_pass(by_hand, toy, lower, upper, options, config, (fast_start, energy_start)[k], rows,
                         jnp.full(rows.shape, (0.3, 0.02)[k]),
@@ -307,10 +311,10 @@ def test_start_copies_refine_into_the_archive_and_boundary_passes_inject_them(fa
         np.testing.assert_allclose(np.asarray(getattr(whole, name)), np.asarray(getattr(by_hand, name)), rtol=1e-9,
                                    atol=1e-12)
     assert np.max(np.abs(np.asarray(plain.x) - np.asarray(whole.x))) > 1e-6
-    if fast_copies > 1:   # the copies beside the boundary one reach the archive: not the run with one copy
-        # (the case (6, 4, 1) above has compiled that run: four generations, so the same program)
+    if fast_copies > 1:   # the copies beside the boundary ones reach the archive: not the run with one copy each
+        # (the case (6, 4, 1, 1) above has compiled that run: four generations, so the same program)
         one, _ = run_hybrid(state, 0, toy, lower, upper, generations=4, options=options,
-                            config=dataclasses.replace(config, fast_start_copies=1))
+                            config=dataclasses.replace(config, fast_start_copies=1, energy_start_copies=1))
         assert not np.array_equal(np.asarray(one.archive.x), np.asarray(whole.archive.x))
 
 

@@ -158,6 +158,9 @@ class HybridConfig:
     seeds; its straight line runs through an obstacle), so its medians decide little.
     At 0.01 instead of 0.05 for the energy end's passes (shelf): 552 / 0.896 s /
     21.1 J, so that rate stays.
+    energy_start_copies: as fast_start_copies for the energy start: its boundary
+    subproblem's solution (the straight line, in the "trees" first population) and those
+    of the energy_start_copies - 1 subproblems next to it (the longest tree paths).
     `config.HYBRID_N27` sets 300, `config.HYBRID_N8` (preset quick) 100: at N = 8 it
     lowered shelf's least energy from 20.82 to 20.42 J (incremental's: 20.66 J), the
     other scenes' medians within the seeds' spread (config.py).
@@ -176,6 +179,7 @@ class HybridConfig:
     fast_start_steps: int = 0
     fast_start_copies: int = 1
     energy_start_steps: int = 0
+    energy_start_copies: int = 1
     step_size: float = 0.05
     extreme_step_size: tuple[float, ...] = (0.01, 0.05)
     constraint: str = "augmented_lagrangian"
@@ -188,6 +192,7 @@ class HybridConfig:
         _count("fast_start_steps", self.fast_start_steps, 0)
         _count("fast_start_copies", self.fast_start_copies, 1)
         _count("energy_start_steps", self.energy_start_steps, 0)
+        _count("energy_start_copies", self.energy_start_copies, 1)
         for name in ("step_size", "penalty"):
             _positive(name, getattr(self, name))
         if not isinstance(self.extreme_step_size, tuple) or not self.extreme_step_size:
@@ -206,7 +211,8 @@ class HybridConfig:
     @property
     def start_copies(self) -> tuple[int, int]:
         """Start copies per objective where its start is on (`start_rows`), else 0."""
-        return tuple(copies if steps else 0 for steps, copies in zip(self.start_steps, (self.fast_start_copies, 1)))
+        return tuple(copies if steps else 0 for steps, copies in zip(self.start_steps,
+                                                                  (self.fast_start_copies, self.energy_start_copies)))
 
 
 class Iterates(NamedTuple):
@@ -524,9 +530,9 @@ def refinement_cost(population: int, objectives: int, start: int, generations: i
                     config: HybridConfig) -> tuple[int, int]:
     """(plain evaluations, value-and-gradient evaluations), in rows, that `run`'s passes
     spend in generations start .. start + generations - 1: P (S + 1) for the first pass,
-    fast_start_copies (at most P) x (fast_start_steps + 1) and energy_start_steps + 1 more for the
-    copies of the boundary subproblems (where they are on), m (extreme_steps + 1) for each
-    boundary pass."""
+    fast_start_copies (at most P) x (fast_start_steps + 1) and energy_start_copies x
+    (energy_start_steps + 1) more for the copies of the boundary subproblems (where they are
+    on), m (extreme_steps + 1) for each boundary pass."""
     first = int(start == 0 < generations)
     boundary = len(range(max(start, 1) + (-max(start, 1)) % config.refine_every, start + generations,
                          config.refine_every))
