@@ -1,11 +1,16 @@
 """benchmarks.fronts' choice of algorithm families and benchmarks.methods' split into resumable
 commands (their tables are measured, not tested)."""
 
+import dataclasses
 import json
+from pathlib import Path
 
 import pytest
 
 from benchmarks import fronts, methods
+from ur5jax import config as config_lib
+
+ROOT = Path(__file__).resolve().parent.parent
 
 
 def test_fronts_runs_only_the_chosen_family(tmp_path, capsys):
@@ -115,3 +120,15 @@ def test_methods_wall_budget_bounds_the_next_chunk_by_the_slowest_after_the_firs
     assert not methods.next_chunk_fits(6.0, [5.0], 10.0)   # only the first has run: it is the bound
     assert methods.next_chunk_fits(8.0, [5.0, 1.0, 2.0], 10.0)   # 8 + 2 fits, though 8 + 5 would not
     assert not methods.next_chunk_fits(8.5, [5.0, 1.0, 2.0], 10.0)
+
+
+@pytest.mark.parametrize("name, preset", [("methods_quick_cpu.json", "quick"), ("methods_thesis_cpu.json", "thesis"),
+                                          ("methods_thesis_h200.json", "thesis")])
+def test_published_methods_files_hold_the_presets_hybrid_settings(name, preset):
+    """docs/methods_*.json (the README's tables and figures) were measured with the hybrid
+    settings the presets give now, so a changed default cannot leave them standing
+    unmeasured, and `--resume` on them (load_runs compares the settings) still works."""
+    data = json.loads((ROOT / "docs" / name).read_text())
+    assert data["preset"] == preset
+    hybrid = config_lib.build(preset, None, []).hybrid
+    assert data["hybrid"] == json.loads(json.dumps(dataclasses.asdict(hybrid)))
