@@ -158,12 +158,22 @@ class HybridConfig:
     seeds; its straight line runs through an obstacle), so its medians decide little.
     At 0.01 instead of 0.05 for the energy end's passes (shelf): 552 / 0.896 s /
     21.1 J, so that rate stays.
-    energy_start_copies: as fast_start_copies for the energy start: its boundary
-    subproblem's solution (the straight line, in the "trees" first population) and those
-    of the energy_start_copies - 1 subproblems next to it (the longest tree paths).
     `config.HYBRID_N27` sets 300, `config.HYBRID_N8` (preset quick) 100: at N = 8 it
     lowered shelf's least energy from 20.82 to 20.42 J (incremental's: 20.66 J), the
     other scenes' medians within the seeds' spread (config.py).
+    energy_start_copies: as fast_start_copies for the energy start: its boundary
+    subproblem's solution (the straight line, in the "trees" first population) and those
+    of the energy_start_copies - 1 subproblems next to it (the population's longest tree
+    paths, timed slowest).  1 in every preset.  4 with config.HYBRID_N27 otherwise
+    (benchmarks.methods --full, seeds 0-4, equal evaluations at the r of
+    docs/methods_thesis_cpu.json, this CPU, 2026-12-22), hypervolume / fastest s / least
+    J, 1 -> 4 copies: thesis 3963 / 1.372 / 105.1 -> 4037 /
+    1.361 / 97.8 (per seed 84.6 / 108.9 / 113.7 / 90.4 / 105.1 -> 90.4 / 107.2 / 97.8 /
+    107.1 / 89.0 J: two seeds worse, three better), shelf 547 / 0.887 / 22.1 -> 546 /
+    0.895 / 21.8, narrow_gap 496 / 0.787 / 17.6 -> 498 / 0.811 / 17.3: the least energy
+    lower on all three, the fastest path slower on two, thesis' least energy still above
+    incremental's 97.2 J.  Not adopted: a change of the presets would need the thesis-size
+    rows of both platforms measured again (README, the hybrid method).
     constraint: one of CONSTRAINT_TREATMENTS.  penalty: rho, the weight of the violation
     (cv is O(1) for a clear violation, g spans about 1 across the front).
     step_size 0.05 rather than 0.02 (measured while it drove the boundary passes too):
