@@ -49,7 +49,8 @@ method's loop, MOEA/D generations (ur5jax.optim) with two kinds of pass:
 - with `fast_start_steps` / `energy_start_steps` (the presets with N = 27; at N = 8 the
   energy start alone), before
   generation 0 copies of the fastest (`fast_start_copies` of them, from the solutions of
-  the subproblems next to it) / a copy of the least-energy subproblem take that many
+  the subproblems next to it) / of the least-energy subproblem (`energy_start_copies`,
+  1 in every preset) take that many
   steps at its end's rate, their visited points entering only the archive and the ideal
   point, and every boundary pass first lets that subproblem take the archive's best
   point for it where that is better under CDP (archive injection, `inject_archive`).
@@ -167,12 +168,11 @@ class HybridConfig:
     paths, timed slowest).  1 in every preset.  4 with config.HYBRID_N27 otherwise
     (benchmarks.methods --full, seeds 0-4, equal evaluations at the r of
     docs/methods_thesis_cpu.json, this CPU, 2026-12-22), hypervolume / fastest s / least
-    J, 1 -> 4 copies: thesis 3963 / 1.372 / 105.1 -> 4037 /
-    1.361 / 97.8 (per seed 84.6 / 108.9 / 113.7 / 90.4 / 105.1 -> 90.4 / 107.2 / 97.8 /
-    107.1 / 89.0 J: two seeds worse, three better), shelf 547 / 0.887 / 22.1 -> 546 /
-    0.895 / 21.8, narrow_gap 496 / 0.787 / 17.6 -> 498 / 0.811 / 17.3: the least energy
-    lower on all three, the fastest path slower on two, thesis' least energy still above
-    incremental's 97.2 J.  Not adopted: a change of the presets would need the thesis-size
+    J, 1 -> 4 copies: thesis 3963 / 1.372 / 105.1 -> 4037 / 1.361 / 97.8 (per seed 84.6 /
+    108.9 / 113.7 / 90.4 / 105.1 -> 90.4 / 107.2 / 97.8 / 107.1 / 89.0 J: two seeds worse,
+    three better), shelf 547 / 0.887 / 22.1 -> 546 / 0.895 / 21.8, narrow_gap 496 / 0.787 /
+    17.6 -> 498 / 0.811 / 17.3: the least energy lower on all three, the fastest path
+    slower on two, thesis' least energy still above incremental's 97.2 J.  Not adopted: a change of the presets would need the thesis-size
     rows of both platforms measured again (README, the hybrid method).
     constraint: one of CONSTRAINT_TREATMENTS.  penalty: rho, the weight of the violation
     (cv is O(1) for a clear violation, g spans about 1 across the front).
@@ -540,8 +540,8 @@ def refinement_cost(population: int, objectives: int, start: int, generations: i
                     config: HybridConfig) -> tuple[int, int]:
     """(plain evaluations, value-and-gradient evaluations), in rows, that `run`'s passes
     spend in generations start .. start + generations - 1: P (S + 1) for the first pass,
-    fast_start_copies (at most P) x (fast_start_steps + 1) and energy_start_copies x
-    (energy_start_steps + 1) more for the copies of the boundary subproblems (where they are
+    fast_start_copies x (fast_start_steps + 1) and energy_start_copies x
+    (energy_start_steps + 1) (each count at most P) more for the copies of the boundary subproblems (where they are
     on), m (extreme_steps + 1) for each boundary pass."""
     first = int(start == 0 < generations)
     boundary = len(range(max(start, 1) + (-max(start, 1)) % config.refine_every, start + generations,
