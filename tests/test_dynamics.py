@@ -57,7 +57,7 @@ def random_motion(n, seed=0):
 @pytest.mark.parametrize("backend", ["rnea", "mjx"])
 def test_matches_mujoco_c(robot64, backend):
     model, data = robot64.mj_model, mujoco.MjData(robot64.mj_model)
-    q, qd, qdd = random_motion(16)
+    q, qd, qdd = random_motion(64)   # the batch size of test_backends_agree_float64_and_float32: one program
     tau = np.asarray(ur5jax.inverse_dynamics(robot64, q, qd, qdd, backend=backend))
     for k in range(len(q)):
         data.qpos[:], data.qvel[:], data.qacc[:] = q[k], qd[k], qdd[k]
