@@ -172,8 +172,9 @@ class HybridConfig:
     108.9 / 113.7 / 90.4 / 105.1 -> 90.4 / 107.2 / 97.8 / 107.1 / 89.0 J: two seeds worse,
     three better), shelf 547 / 0.887 / 22.1 -> 546 / 0.895 / 21.8, narrow_gap 496 / 0.787 /
     17.6 -> 498 / 0.811 / 17.3: the least energy lower on all three, the fastest path
-    slower on two, thesis' least energy still above incremental's 97.2 J.  Not adopted: a change of the presets would need the thesis-size
-    rows of both platforms measured again (README, the hybrid method).
+    slower on two, thesis' least energy still above incremental's 97.2 J.  Not adopted:
+    a change of the presets would need the thesis-size rows of both platforms measured
+    again (README, the hybrid method).
     constraint: one of CONSTRAINT_TREATMENTS.  penalty: rho, the weight of the violation
     (cv is O(1) for a clear violation, g spans about 1 across the front).
     step_size 0.05 rather than 0.02 (measured while it drove the boundary passes too):
@@ -541,8 +542,8 @@ def refinement_cost(population: int, objectives: int, start: int, generations: i
     """(plain evaluations, value-and-gradient evaluations), in rows, that `run`'s passes
     spend in generations start .. start + generations - 1: P (S + 1) for the first pass,
     fast_start_copies x (fast_start_steps + 1) and energy_start_copies x
-    (energy_start_steps + 1) (each count at most P) more for the copies of the boundary subproblems (where they are
-    on), m (extreme_steps + 1) for each boundary pass."""
+    (energy_start_steps + 1) (each count at most P) more for the copies of the boundary
+    subproblems (where they are on), m (extreme_steps + 1) for each boundary pass."""
     first = int(start == 0 < generations)
     boundary = len(range(max(start, 1) + (-max(start, 1)) % config.refine_every, start + generations,
                          config.refine_every))
