@@ -60,6 +60,33 @@ def test_dh_table_recovered_from_mjcf(robot64):
     np.testing.assert_allclose(np.asarray(robot64.dh), expected, atol=1e-12)
 
 
+def test_robots_of_one_model_share_their_traced_functions(tmp_path):
+    """load_robot of the same model twice gives robots of one pytree structure (their
+    MjModel is one object), so a jitted function traces once for both; an MJCF with
+    another mass is another model, with its own MjModel and mass."""
+    traces = []
+
+    @jax.jit
+    def reach(robot):
+        traces.append(1)
+        return kinematics.forward_kinematics(robot, jnp.zeros(6))
+
+    a, b = ur5jax.load_robot(dtype=jnp.float64), ur5jax.load_robot(dtype=jnp.float64)
+    assert a.mj_model is b.mj_model and a is not b
+    assert jax.tree_util.tree_structure(a) == jax.tree_util.tree_structure(b)
+    np.testing.assert_array_equal(np.asarray(reach(a)), np.asarray(reach(b)))
+    assert len(traces) == 1
+    heavier = tmp_path / "heavier.xml"
+    text = (ur5jax.robot.DEFAULT_MJCF).read_text()
+    assert text.count('mass="8.393"') == 1
+    heavier.write_text(text.replace('mass="8.393"', 'mass="9.393"'))
+    c = ur5jax.load_robot(heavier, dtype=jnp.float64)
+    assert c.mj_model is not a.mj_model and c.mj_model.body_mass[2] == 9.393 and a.mj_model.body_mass[2] == 8.393
+    np.testing.assert_allclose(float(c.mass[1]), 9.393)
+    reach(c)
+    assert len(traces) == 2
+
+
 def test_batch_shapes_and_eager_jit_vmap(robot64):
     q = random_states(12).reshape(3, 4, 6)
     eager = ur5jax.forward_kinematics(robot64, q)

@@ -11,6 +11,7 @@ kinematics of thesis (2-4)..(2-20).
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 from pathlib import Path
 
 import jax
@@ -135,6 +136,24 @@ def _dh_table(body_pos, body_rot, joint_axis, flange_pos, flange_rot) -> np.ndar
     return np.array(rows)
 
 
+_MODELS: dict[str, mujoco.MjModel] = {}
+
+
+def _canonical(model: mujoco.MjModel) -> mujoco.MjModel:
+    """The first MjModel this process loaded with the same content as `model` (its MJB
+    bytes, `mj_saveModel`), else `model`.
+
+    A Robot's static part holds its MjModel, which compares by identity, so without this
+    every `load_robot` gave a new pytree structure and every jitted function taking the
+    robot traced and lowered again: a second sweep in one process (the tests run dozens)
+    repeated seconds of tracing per group.  Robots of equal models now share the object;
+    ur5jax only reads it (the MJX backend), and so should callers.
+    """
+    buffer = np.zeros(mujoco.mj_sizeModel(model), np.uint8)
+    mujoco.mj_saveModel(model, None, buffer)
+    return _MODELS.setdefault(hashlib.sha256(buffer.tobytes()).hexdigest(), model)
+
+
 def load_robot(path: str | Path | None = None, *, dtype=None) -> Robot:
     """Load the robot of `assets/ur5.xml` (or another MJCF path) into a `Robot`.
 
@@ -147,6 +166,7 @@ def load_robot(path: str | Path | None = None, *, dtype=None) -> Robot:
     except Exception as err:  # mujoco raises ValueError with a multi-line message
         first = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
         raise RobotError(f"cannot load MJCF {path}: {first}") from None
+    model = _canonical(model)
 
     dof = model.njnt
     if dof == 0 or model.nq != dof or model.nv != dof:
