@@ -175,6 +175,26 @@ def test_sweep_writes_every_output(tiny_sweep):
     assert not (tiny_sweep / results.LOCK_NAME).exists()  # released at the end
 
 
+def test_a_second_sweep_in_the_process_traces_no_group_again(tiny_sweep, tmp_path, monkeypatch):
+    """The fixture's configuration again in this process, with its own robot and scenes:
+    every group's init and chunk programs come from the first sweep's traces
+    (`sweep._init_program`, `sweep._chunk_program`, robots of one model sharing their
+    MjModel), so neither optim.init nor methods.run_chunk is traced again, and the
+    fronts are the first sweep's."""
+    traced = []
+
+    def counting(name, real):
+        return lambda *args, **kwargs: traced.append(name) or real(*args, **kwargs)
+
+    monkeypatch.setattr(sweep.optim, "init", counting("init", sweep.optim.init))
+    monkeypatch.setattr(sweep.methods_lib, "run_chunk", counting("run_chunk", sweep.methods_lib.run_chunk))
+    out = tmp_path / "again"
+    assert sweep.main(TINY + ["--methods", "direct,two_layer", "--out", str(out)]) == 0
+    assert traced == []
+    again, first = fronts(out), fronts(tiny_sweep)
+    assert again.keys() == first.keys() and all(np.array_equal(again[k], first[k]) for k in first)
+
+
 def test_rerun_of_a_finished_sweep_keeps_results_and_other_config_is_refused(tiny_sweep, capsys):
     before = fronts(tiny_sweep)
     assert sweep.main(TINY + ["--methods", "direct,two_layer", "--out", str(tiny_sweep)]) == 0
