@@ -394,20 +394,20 @@ def hybrid_trees(robot, scene, cfg: config_lib.SweepConfig) -> tuple[jax.Array, 
 
 
 # The init and chunk programs of a group, one function object per static setting (and
-# output sharding), so that a later group or sweep in the same process with the same
-# settings and shapes reuses JAX's traced, lowered and compiled program instead of
-# tracing it again; everything else is an argument.  With the robots of one model
-# sharing their MjModel (`robot._canonical`), the tiny sweep of tests/test_sweep.py run a
-# second time in one process took 1.9 s instead of 8.9 s (the 2-core CPU, compilation
-# cache warm both times).
-@functools.cache
+# output sharding; the last 64 settings are kept), so that a later group or sweep in the
+# same process with the same settings and shapes reuses JAX's traced, lowered and
+# compiled program instead of tracing it again; everything else is an argument.  With
+# the robots of one model sharing their MjModel (`robot._canonical`), the tiny sweep of
+# tests/test_sweep.py run a second time in one process took 1.9 s instead of 8.9 s (the
+# 2-core CPU, compilation cache warm both times).
+@functools.lru_cache(maxsize=64)
 def _init_program(algorithm: str, population: int, placement: tuple) -> Callable:
     return compiler.jit(jax.vmap(lambda k, x, evaluate, lo, up, opt: optim.init(
         k, evaluate, lo, up, algorithm=algorithm, population=population, options=opt, initial_x=x),
         in_axes=(0, 0, None, None, None, None)), **dict(placement))
 
 
-@functools.cache
+@functools.lru_cache(maxsize=64)
 def _chunk_program(method_name: str, generations: int, hybrid, placement: tuple) -> Callable:
     return compiler.jit(jax.vmap(lambda s, t, evaluate, lo, up, opt: methods_lib.run_chunk(
         method_name, s, t, evaluate, lo, up, generations=generations, options=opt, hybrid=hybrid),
