@@ -36,7 +36,7 @@ import jax
 import numpy as np
 
 from benchmarks.common import device_name, precision, print_table
-from ur5jax import optim
+from ur5jax import compiler, optim
 from ur5jax.metrics import igd
 from ur5jax.optim.problems import PROBLEMS
 
@@ -177,15 +177,17 @@ def main(argv=None):
         header += [f"{variant} IGD", "feasible", "run s"]
     header += ["pymoo MOEA/D IGD", "run s", "pymoo NSGA-II IGD", "feasible", "run s"]
     header += [f"{variant} / ref" for variant in variants] + [f"{variant} speed-up" for variant in variants]
+    host = compiler.host_cpu()
     print_table(f"Median over {len(seeds)} seeds, P = {args.population}, {args.generations} "
-                f"generations, jax {jax.__version__} on {device_name()}, {precision()}; "
+                f"generations, jax {jax.__version__} on {device_name()}"
+                + (f" ({host['cpu']}, {host['isa']})" if host else "") + f", {precision()}; "
                 f"ur5jax compile s per problem and variant: "
                 f"{np.median([r[v]['compile_s'] for r in records for v in variants]):.2f} (median)",
                 header, rows)
     if args.json:
         with open(args.json, "w") as handle:
             json.dump({"population": args.population, "generations": args.generations,
-                       "seeds": seeds, "precision": precision(), "device": device_name(),
+                       "seeds": seeds, "precision": precision(), "device": device_name(), "host": host,
                        "rows": records}, handle, indent=1)
 
 

@@ -88,3 +88,22 @@ def test_peeled_while_loop_is_the_loop(peel, start):
     want = jax.lax.while_loop(cond, body, init)
     got = jax.jit(lambda i: compiler.peeled_while_loop(cond, body, i, peel))(init)
     assert [int(v) for v in got] == [int(v) for v in want]
+
+
+CPUINFO = """processor\t: 0
+vendor_id\t: AuthenticAMD
+model name\t: AMD EPYC 7B13
+flags\t\t: fpu sse sse2 ssse3 sse4_1 sse4_2 avx fma avx2
+processor\t: 1
+model name\t: AMD EPYC 7B13
+flags\t\t: fpu sse sse2 ssse3 sse4_1 sse4_2 avx fma avx2
+"""
+
+
+def test_host_cpu_names_the_model_and_the_widest_vector_extension():
+    assert compiler.host_cpu(CPUINFO) == {"cpu": "AMD EPYC 7B13", "isa": "AVX2"}
+    assert compiler.host_cpu(CPUINFO.replace(" avx2", " avx2 avx512f avx512bw"))["isa"] == "AVX-512"
+    assert compiler.host_cpu(CPUINFO.replace(" avx fma avx2", ""))["isa"] == "SSE4.2"
+    assert compiler.host_cpu("processor\t: 0\nflags\t: fpu\n") == {}      # no model name: nothing said
+    here = compiler.host_cpu()
+    assert here == {} or (set(here) == {"cpu", "isa"} and here["isa"] in ("AVX-512", "AVX2", "AVX", "SSE4.2", "other"))

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from ur5jax import config as config_lib
-from ur5jax import results, sweep
+from ur5jax import compiler, results, sweep
 
 TINY = ["--population", "6", "--generations", "6", "--chunk", "2", "--n_waypoints", "2",
         "--problem.samples_per_segment", "2", "--planner_trees", "4", "--init_duration", "6"]
@@ -161,6 +161,7 @@ def test_sweep_writes_every_output(tiny_sweep):
         assert (tiny_sweep / name).is_file(), name
     summary = json.loads((tiny_sweep / "summary.json").read_text())
     assert set(summary) >= {"config", "runs"}
+    assert summary["host"] == compiler.host_cpu()   # the CPU XLA compiled for (float32 bits differ by it)
     fields = {"method", "scene", "seed", "population", "generations", "evaluations", "wall_s", "compile_s",
               "hypervolume", "reference_point", "n_feasible", "front"}
     for run in summary["runs"]:

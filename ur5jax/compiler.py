@@ -159,3 +159,35 @@ def peel_rounds(count: int = 4) -> int:
     """How many iterations `peeled_while_loop` takes out of a loop on the default backend:
     0 on CPU (see there), `count` elsewhere."""
     return 0 if jax.default_backend() == "cpu" else count
+
+
+# The x86 vector extensions XLA:CPU compiles for, widest first (/proc/cpuinfo flag names).
+_ISAS = (("avx512f", "AVX-512"), ("avx2", "AVX2"), ("avx", "AVX"), ("sse4_2", "SSE4.2"))
+
+
+def host_cpu(cpuinfo: str | None = None) -> dict[str, str]:
+    """{"cpu": model name, "isa": the widest of AVX-512 / AVX2 / AVX / SSE4.2 it has} of
+    this host, from /proc/cpuinfo (or the text given); {} where there is none (not Linux).
+
+    XLA:CPU compiles for the host's vector extensions, and the rounding that follows
+    differs between them, so float32 optimiser runs reproduce to the bit on hosts of one
+    kind only: on this project's AMD EPYC (AVX2), MOEA/D on ZDT4 (P = 100 x 250, seeds
+    0-4) gave per-seed IGDs 0.0071 / 0.0137 / 0.0059 / 0.0141 / 0.0069, and the same
+    code compiled with `--xla_cpu_max_isa=AVX` 0.0072 / 0.0137 / 0.0050 / 0.0099 /
+    0.0069.  The sweep's summary.json and the benchmarks' JSON files record it.
+    """
+    if cpuinfo is None:
+        try:
+            with open("/proc/cpuinfo") as file:
+                cpuinfo = file.read()
+        except OSError:
+            return {}
+    fields = {}
+    for line in cpuinfo.splitlines():
+        key, _, value = line.partition(":")
+        fields.setdefault(key.strip(), value.strip())
+    if "model name" not in fields:
+        return {}
+    flags = set(fields.get("flags", "").split())
+    isa = next((name for flag, name in _ISAS if flag in flags), "other")
+    return {"cpu": fields["model name"], "isa": isa}

@@ -624,6 +624,7 @@ def _sweep(prep: Prepared) -> int:
             bar.update(1)
     summary = {"config": cfg.to_dict(), "runs": [{k: v for k, v in r.items() if k != "history"} for r in runs],
                "devices": [str(d) for d in jax.devices()], "processes": jax.process_count(),
+               "host": compiler.host_cpu(),
                "hrrt": {name: {"success_rate": p.success_rate, "best_length_rad": float(p.length[p.best_tree]),
                                "wall_s": prep.plan_seconds[name]}
                         for name, p in prep.plans.items()}}
