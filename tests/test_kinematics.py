@@ -85,6 +85,13 @@ def test_robots_of_one_model_share_their_traced_functions(tmp_path):
     np.testing.assert_allclose(float(c.mass[1]), 9.393)
     reach(c)
     assert len(traces) == 2
+    shared = a.mj_model   # a caller that writes into the shared model does not change later robots
+    try:
+        shared.body_mass[2] = 99.0
+        d = ur5jax.load_robot(dtype=jnp.float64)
+        assert d.mj_model is not shared and float(d.mass[1]) == 8.393
+    finally:
+        shared.body_mass[2] = 8.393
 
 
 def test_batch_shapes_and_eager_jit_vmap(robot64):

@@ -167,7 +167,9 @@ _ISAS = (("avx512f", "AVX-512"), ("avx2", "AVX2"), ("avx", "AVX"), ("sse4_2", "S
 
 def host_cpu(cpuinfo: str | None = None) -> dict[str, str]:
     """{"cpu": model name, "isa": the widest of AVX-512 / AVX2 / AVX / SSE4.2 it has} of
-    this host, from /proc/cpuinfo (or the text given); {} where there is none (not Linux).
+    this host, from /proc/cpuinfo (or the text given); {} where it has no model name line
+    (not Linux, or not x86: aarch64's cpuinfo has none).  The host's extensions, not a
+    cap that XLA_FLAGS=--xla_cpu_max_isa may set.
 
     XLA:CPU compiles for the host's vector extensions, and the rounding that follows
     differs between them, so float32 optimiser runs reproduce to the bit on hosts of one

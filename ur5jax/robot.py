@@ -139,6 +139,12 @@ def _dh_table(body_pos, body_rot, joint_axis, flange_pos, flange_rot) -> np.ndar
 _MODELS: dict[str, mujoco.MjModel] = {}
 
 
+def _digest(model: mujoco.MjModel) -> str:
+    buffer = np.zeros(mujoco.mj_sizeModel(model), np.uint8)
+    mujoco.mj_saveModel(model, None, buffer)
+    return hashlib.sha256(buffer.tobytes()).hexdigest()
+
+
 def _canonical(model: mujoco.MjModel) -> mujoco.MjModel:
     """The first MjModel this process loaded with the same content as `model` (its MJB
     bytes, `mj_saveModel`), else `model`.
@@ -147,11 +153,15 @@ def _canonical(model: mujoco.MjModel) -> mujoco.MjModel:
     every `load_robot` gave a new pytree structure and every jitted function taking the
     robot traced and lowered again: a second sweep in one process (the tests run dozens)
     repeated seconds of tracing per group.  Robots of equal models now share the object;
-    ur5jax only reads it (the MJX backend), and so should callers.
+    ur5jax only reads it (the MJX backend).  A kept model that a caller has changed since
+    no longer matches its content and is not handed out again (the new one replaces it).
     """
-    buffer = np.zeros(mujoco.mj_sizeModel(model), np.uint8)
-    mujoco.mj_saveModel(model, None, buffer)
-    return _MODELS.setdefault(hashlib.sha256(buffer.tobytes()).hexdigest(), model)
+    key = _digest(model)
+    kept = _MODELS.get(key)
+    if kept is not None and _digest(kept) == key:
+        return kept
+    _MODELS[key] = model
+    return model
 
 
 def load_robot(path: str | Path | None = None, *, dtype=None) -> Robot:
