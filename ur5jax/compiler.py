@@ -176,7 +176,8 @@ def host_cpu(cpuinfo: str | None = None) -> dict[str, str]:
     kind only: on this project's AMD EPYC (AVX2), MOEA/D on ZDT4 (P = 100 x 250, seeds
     0-4) gave per-seed IGDs 0.0071 / 0.0137 / 0.0059 / 0.0141 / 0.0069, and the same
     code compiled with `--xla_cpu_max_isa=AVX` 0.0072 / 0.0137 / 0.0050 / 0.0099 /
-    0.0069.  The sweep's summary.json and the benchmarks' JSON files record it.
+    0.0069.  The sweep's summary.json and benchmarks.fronts' JSON record it
+    (benchmarks.methods' JSON does not yet).
     """
     if cpuinfo is None:
         try:
