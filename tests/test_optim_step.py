@@ -9,8 +9,9 @@ checks against their distributions).
 Every generation of a short run must give the same population, bit for bit up to
 float64 rounding. The cases are chosen so that the switches matter: the oracle's
 sequential and batched replacements, neighbourhood-only and all-eligible pools,
-archive and population nadirs, and both signs of PBI's penalty give different
-populations here (asserted below), so a step that ignored any of them would fail.
+archive and population nadirs, both signs of PBI's penalty, and children that copy a
+parent replacing or not (`drop_copies`) give different populations here (asserted
+below), so a step that ignored any of them would fail.
 """
 import dataclasses
 
@@ -77,10 +78,11 @@ def naive_nadir(held, ideal, keep_resistant=False):
 
 
 def naive_step(state, key, evaluate, options, *, sequential=None, all_eligible=False,
-               nadir_of=("population", "archive"), keep_resistant=False, pbi_sign=1.0):
+               nadir_of=("population", "archive"), keep_resistant=False, pbi_sign=1.0, drop_copies=None):
     """The next (x, f, cv, ideal); the keyword switches give the deliberately wrong
     variants used to show that the comparison can fail."""
     sequential = options.update == "sequential" if sequential is None else sequential
+    drop_copies = options.drop_copies if drop_copies is None else drop_copies
     x, f, cv = (np.asarray(a) for a in (state.x, state.f, state.cv))
     weights, neighbours = np.asarray(state.weights), np.asarray(state.neighbours)
     size = neighbours.shape[1]                                  # K = P here: the papers' loop
@@ -88,7 +90,7 @@ def naive_step(state, key, evaluate, options, *, sequential=None, all_eligible=F
         key, P, x.dtype, **moead._draw_widths(N, P, options.variation)).items()}
     p_m = 1.0 / N
 
-    children, visits = [], []
+    children, visits, copies = [], [], []
     for i in range(P):                                          # step 2.1-2.2
         nearby = u["pool"][i] < options.delta
         pool = list(neighbours[i]) if nearby else list(range(P))
@@ -104,6 +106,7 @@ def naive_step(state, key, evaluate, options, *, sequential=None, all_eligible=F
                               options.de_f, options.de_cr)
         children.append(np.asarray(polynomial_mutation(u["mutate_r"][i], u["mutate"][i], trial,
                                                        LOWER, UPPER, options.eta_m, p_m)))
+        copies.append(any(np.array_equal(children[-1], x[j]) for j in (a, b, i)))
         if nearby and not all_eligible:                          # the pool in random order
             visits.append([neighbours[i][k] for k in np.argsort(u["visit"][i][:size], kind="stable")])
         else:                                                    # everyone in random order
@@ -133,6 +136,8 @@ def naive_step(state, key, evaluate, options, *, sequential=None, all_eligible=F
     new_x, new_f, new_cv = x.copy(), f.copy(), cv.copy()
     chosen = {}
     for c in range(P):                                           # step 2.4
+        if drop_copies and copies[c]:                            # a copy takes no subproblem
+            continue
         replaced = 0
         for k, j in enumerate(visits[c]):
             if replaced == options.nr:
@@ -169,6 +174,9 @@ CASES = {
     "weighted_sum-batched-de-epsilon": (mw2, dict(
         decomposition="weighted_sum", update="batched", variation="de", epsilon_generations=4.0)),
     "tchebycheff-sequential-sbx-epsilon": (mw2, dict(epsilon_generations=4.0)),
+    # Half the pairs left uncrossed, so that about a sixth of the children copy a parent
+    # (unmutated with probability (1 - 1/6)^6) while MW2 is still infeasible.
+    "tchebycheff-sequential-sbx-copies": (mw2, dict(p_c=0.5, drop_copies=True)),
 }
 
 
@@ -221,6 +229,7 @@ SENSITIVE = {
     "pbi-sequential-de": ("pool", "pbi"),
     "weighted_sum-batched-de-epsilon": ("pool", "epsilon"),
     "tchebycheff-sequential-sbx-epsilon": ("pool", "update", "epsilon"),
+    "tchebycheff-sequential-sbx-copies": ("pool", "update", "copies"),
 }
 
 
@@ -234,6 +243,7 @@ def test_the_cases_tell_the_switches_apart(case):
         "pbi": lambda: differs(states, problem, options, pbi_sign=-1.0),
         "epsilon": lambda: differs(states, problem, options,
                                    dataclasses.replace(options, epsilon_generations=0.0)),
+        "copies": lambda: differs(states, problem, options, drop_copies=not options.drop_copies),
     }
     for switch in SENSITIVE[name]:
         assert wrong[switch](), f"{name}: the oracle does not notice the {switch} switch"

@@ -33,6 +33,8 @@ One generation (`step`):
      population and picks its (at most nr) subproblems at once; every
      subproblem then keeps the CDP-best of the children that chose it (each of
      which is at least as good as its current solution). nr still holds.
+   With `drop_copies` a child that equals one of its parents or its own
+   subproblem's solution, bit for bit, takes no subproblem (see MOEADOptions).
 5. The children enter the external archive.
 """
 from __future__ import annotations
@@ -84,6 +86,17 @@ class MOEADOptions:
       normalise: normalise objectives by the ideal and nadir estimates (static).
       max_visits: the most subproblems a child mated from the whole population
         visits for replacement (`visiting_order`); None = MAX_VISITS (static).
+      drop_copies: a child equal to one of its parents or to its subproblem's
+        current solution (every variable, `==`) replaces nothing; it is still
+        evaluated and offered to the archive (static; off by default, the
+        papers' rule). While CDP compares on the violation alone, neighbours
+        hold equal solutions, SBX of two equal parents gives them back and
+        polynomial mutation leaves a child unchanged with probability
+        (1 - p_m)^n (about 36 %), so copies win ties and spread over the
+        subproblems. The MOEA/D side of the duplicate elimination of NSGA-II
+        (`NSGA2Options.eliminate_duplicates`, pymoo's default there; pymoo's
+        MOEA/D keeps copies): measured over seeds 0-59 in README.md (MW2 0.0259
+        -> 0.0213).
       delta: probability of mating within the neighbourhood.
       nr: at most this many replacements per child.
       p_c: SBX crossover probability per pair.
@@ -112,6 +125,7 @@ class MOEADOptions:
     archive_capacity: int | None = dataclasses.field(default=None, metadata=_STATIC)
     normalise: bool = dataclasses.field(default=True, metadata=_STATIC)
     max_visits: int | None = dataclasses.field(default=None, metadata=_STATIC)
+    drop_copies: bool = dataclasses.field(default=False, metadata=_STATIC)
     delta: float = number(0.9, 0.0, 1.0)         # Li & Zhang 2009, section IV-C
     nr: int = number(2, 1)                       # Li & Zhang 2009, section IV-C
     p_c: float = number(1.0, 0.0, 1.0)           # Zhang & Li 2007, section V-A
@@ -583,6 +597,11 @@ def step(state: MOEADState, key: Array, evaluate: Evaluate, lower: Array, upper:
                                          state.neighbours)
     visits, first = visiting_order(u.pop("visit"), from_neighbours, state.neighbours)  # (P, K)
     children = _make_children(u, state.x, parent_a, parent_b, lower, upper, options)  # (P, n)
+    if options.drop_copies:
+        copy = jnp.all(children == state.x, axis=1)                            # (P,) its own solution
+        for parent in (parent_a, parent_b):
+            copy = copy | jnp.all(children == state.x[parent], axis=1)
+        first = first & ~copy[:, None]                                         # visits nothing
     f_children, cv_children = evaluate_population(evaluate, children)           # (P, m), (P,)
 
     ideal = jnp.minimum(state.ideal, finite_min(f_children))                   # (m,) step 2.3
