@@ -172,9 +172,13 @@ class HybridConfig:
     108.9 / 113.7 / 90.4 / 105.1 -> 90.4 / 107.2 / 97.8 / 107.1 / 89.0 J: two seeds worse,
     three better), shelf 547 / 0.887 / 22.1 -> 546 / 0.895 / 21.8, narrow_gap 496 / 0.787 /
     17.6 -> 498 / 0.811 / 17.3: the least energy lower on all three, the fastest path
-    slower on two, thesis' least energy still above incremental's 97.2 J.  Not adopted:
-    a change of the presets would need the thesis-size rows of both platforms measured
-    again (README, the hybrid method).
+    slower on two, thesis' least energy still above incremental's 97.2 J.  With
+    fast_start_steps 600 as well (same script, 2026-12-22): 4107 / 1.369 / 92.6,
+    547 / 0.902 / 21.9, 497 / 0.798 / 17.2, every target of the README's table met on
+    all three scenes (600 steps alone on thesis: 3938 / 1.370 / 106.0; on an H100 the
+    600 steps reached narrow_gap's GPU miss, 0.825 -> 0.810 s).  Not adopted: a change
+    of the presets would need the thesis-size rows of both platforms measured again
+    (README, the hybrid method).
     constraint: one of CONSTRAINT_TREATMENTS.  penalty: rho, the weight of the violation
     (cv is O(1) for a clear violation, g spans about 1 across the front).
     step_size 0.05 rather than 0.02 (measured while it drove the boundary passes too):
