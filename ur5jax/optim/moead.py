@@ -95,8 +95,9 @@ class MOEADOptions:
         (1 - p_m)^n (about 36 %), so copies win ties and spread over the
         subproblems. The MOEA/D side of the duplicate elimination of NSGA-II
         (`NSGA2Options.eliminate_duplicates`, pymoo's default there; pymoo's
-        MOEA/D keeps copies): measured over seeds 0-59 in README.md (MW2 0.0259
-        -> 0.0213).
+        MOEA/D keeps copies): measured over seeds 0-59 in README.md (sequential
+        update: MW2 0.0259 -> 0.0213, level with pymoo's NSGA-II, the unconstrained
+        problems, MW3 and C1-DTLZ1 unchanged; batched: no gain).
       delta: probability of mating within the neighbourhood.
       nr: at most this many replacements per child.
       p_c: SBX crossover probability per pair.
