@@ -22,6 +22,11 @@ pymoo implements, for a like-for-like comparison.
 
     python -m benchmarks.fronts [--problems zdt1,mw1] [--algorithms moead,nsga2] [--seeds 5]
                                 [--generations 250] [--population 100] [--x64] [--json FILE]
+                                [--moead-options JSON]
+
+--moead-options adds MOEA/D options to every ur5jax MOEA/D variant (a variant's own
+settings win), e.g. '{"drop_copies": true}'; `--seeds 60 --no-reference` with it gives
+the README's 60-seed medians.
 
 --algorithms nsga2 runs ur5jax's NSGA-II variants and pymoo's NSGA-II only (a few
 minutes, where pymoo's MOEA/D alone takes about half an hour).
@@ -134,12 +139,17 @@ def main(argv=None):
     parser.add_argument("--x64", action="store_true", help="run everything in float64")
     parser.add_argument("--no-reference", action="store_true", help="ur5jax's rows only")
     parser.add_argument("--json", help="also write the rows to this JSON file")
+    parser.add_argument("--moead-options", default="{}",
+                        help="JSON object of MOEA/D options added to every ur5jax MOEA/D variant "
+                             "(the variant's own settings win), e.g. '{\"drop_copies\": true}'")
     args = parser.parse_args(argv)
+    extra = _moead_options(parser, args.moead_options)
     algorithms = args.algorithms.split(",")
     unknown = sorted(set(algorithms) - {"moead", "nsga2"})
     if unknown:
         parser.error(f"--algorithms takes moead and/or nsga2, got {args.algorithms!r}")
-    variants = {name: spec for name, spec in VARIANTS.items() if spec[0] in algorithms}
+    variants = {name: (algorithm, {**extra, **options} if algorithm == "moead" else options)
+                for name, (algorithm, options) in VARIANTS.items() if algorithm in algorithms}
     if args.x64:
         jax.config.update("jax_enable_x64", True)
     try:
@@ -181,14 +191,31 @@ def main(argv=None):
     print_table(f"Median over {len(seeds)} seeds, P = {args.population}, {args.generations} "
                 f"generations, jax {jax.__version__} on {device_name()}"
                 + (f" ({host['cpu']}, {host['isa']})" if host else "") + f", {precision()}; "
-                f"ur5jax compile s per problem and variant: "
+                + (f"MOEA/D options added: {json.dumps(extra)}; " if extra else "")
+                + f"ur5jax compile s per problem and variant: "
                 f"{np.median([r[v]['compile_s'] for r in records for v in variants]):.2f} (median)",
                 header, rows)
     if args.json:
         with open(args.json, "w") as handle:
             json.dump({"population": args.population, "generations": args.generations,
                        "seeds": seeds, "precision": precision(), "device": device_name(), "host": host,
-                       "rows": records}, handle, indent=1)
+                       "moead_options": extra, "rows": records}, handle, indent=1)
+
+
+def _moead_options(parser, text: str) -> dict:
+    """The --moead-options JSON as a dict of valid MOEADOptions fields, or a one-line
+    parser error (exit 2)."""
+    try:
+        extra = json.loads(text)
+    except json.JSONDecodeError as err:
+        parser.error(f"--moead-options: not JSON ({err.msg})")
+    if not isinstance(extra, dict):
+        parser.error(f"--moead-options: a JSON object of MOEA/D options, got {text!r}")
+    try:
+        optim.make_options("moead", **extra)
+    except (TypeError, ValueError) as err:
+        parser.error(f"--moead-options: {str(err).splitlines()[0]}")
+    return extra
 
 
 def _reference(record, variant):

@@ -24,6 +24,43 @@ def test_fronts_runs_only_the_chosen_family(tmp_path, capsys):
     assert "nsga2 IGD" in header and "moead" not in header
 
 
+def test_fronts_adds_moead_options_to_every_moead_variant(tmp_path, monkeypatch):
+    """--moead-options reaches every ur5jax MOEA/D variant (a variant's own settings
+    winning) and no NSGA-II one, and the JSON records it."""
+    seen = {}
+
+    def fake_run(problem, algorithm, options, *args):
+        seen[len(seen)] = (algorithm, dict(options))
+        return 0.1, 1, 0.0, 0.1
+
+    monkeypatch.setattr(fronts, "run_ur5jax", fake_run)
+    out = tmp_path / "fronts.json"
+    fronts.main(["--problems", "zdt1", "--no-reference", "--json", str(out),
+                 "--moead-options", '{"drop_copies": true, "nr": 3}'])
+    runs = list(seen.values())
+    assert len(runs) == len(fronts.VARIANTS)
+    for (algorithm, options), (name, (_, own)) in zip(runs, fronts.VARIANTS.items()):
+        if algorithm == "moead":
+            assert options == {"drop_copies": True, "nr": 3, **own}, name
+        else:
+            assert options == own, name
+    assert [o["nr"] for a, o in runs if a == "moead"].count(20) == 1   # Zhang & Li's own nr stays
+    assert json.loads(out.read_text())["moead_options"] == {"drop_copies": True, "nr": 3}
+
+
+@pytest.mark.parametrize("text, message", [
+    ("{drop_copies: 1}", "--moead-options: not JSON"),
+    ("[1]", "--moead-options: a JSON object"),
+    ('{"bogus": 1}', "unknown moead option(s) ['bogus']"),
+    ('{"drop_copies": "yes"}', "MOEADOptions.drop_copies must be True or False"),
+])
+def test_fronts_refuses_bad_moead_options_in_one_line(text, message, capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        fronts.main(["--moead-options", text])
+    err = capsys.readouterr().err.strip().splitlines()   # argparse: usage, then the one error line
+    assert exit_info.value.code == 2 and "error: " in err[-1] and message in err[-1], err
+
+
 def test_fronts_refuses_an_unknown_family(capsys):
     with pytest.raises(SystemExit) as exit_info:
         fronts.main(["--algorithms", "nsga2,pso"])
