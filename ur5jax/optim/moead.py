@@ -97,7 +97,9 @@ class MOEADOptions:
         (`NSGA2Options.eliminate_duplicates`, pymoo's default there; pymoo's
         MOEA/D keeps copies): measured over seeds 0-59 in README.md (sequential
         update: MW2 0.0259 -> 0.0213, level with pymoo's NSGA-II, the unconstrained
-        problems, MW3 and C1-DTLZ1 unchanged; batched: no gain).
+        problems, MW3 and C1-DTLZ1 unchanged; batched: no gain). Not the default:
+        on the robot at the thesis size (direct, 2000 generations, seeds 0-4) it
+        left 3 of 5 `shelf` seeds without a feasible path (none without it).
       delta: probability of mating within the neighbourhood.
       nr: at most this many replacements per child.
       p_c: SBX crossover probability per pair.
