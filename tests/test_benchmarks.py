@@ -27,17 +27,16 @@ def test_fronts_runs_only_the_chosen_family(tmp_path, capsys):
 def test_fronts_adds_moead_options_to_every_moead_variant(tmp_path, monkeypatch):
     """--moead-options reaches every ur5jax MOEA/D variant (a variant's own settings
     winning) and no NSGA-II one, and the JSON records it."""
-    seen = {}
+    runs = []
 
     def fake_run(problem, algorithm, options, *args):
-        seen[len(seen)] = (algorithm, dict(options))
+        runs.append((algorithm, dict(options)))
         return 0.1, 1, 0.0, 0.1
 
     monkeypatch.setattr(fronts, "run_ur5jax", fake_run)
     out = tmp_path / "fronts.json"
     fronts.main(["--problems", "zdt1", "--no-reference", "--json", str(out),
                  "--moead-options", '{"drop_copies": true, "nr": 3}'])
-    runs = list(seen.values())
     assert len(runs) == len(fronts.VARIANTS)
     for (algorithm, options), (name, (_, own)) in zip(runs, fronts.VARIANTS.items()):
         if algorithm == "moead":
