@@ -176,9 +176,10 @@ class HybridConfig:
     fast_start_steps 600 as well (same script, 2026-12-22): 4107 / 1.369 / 92.6,
     547 / 0.902 / 21.9, 497 / 0.798 / 17.2, every target of the README's table met on
     all three scenes (600 steps alone on thesis: 3938 / 1.370 / 106.0; on an H100 the
-    600 steps reached narrow_gap's GPU miss, 0.825 -> 0.810 s).  Not adopted: a change
-    of the presets would need the thesis-size rows of both platforms measured again
-    (README, the hybrid method).
+    600 steps reached narrow_gap's GPU miss, 0.825 -> 0.810 s).  Not adopted: on an
+    H100 (same script, the H200 rows' r) the pair gave thesis 4026 / 1.374 / 99.5 J
+    (above incremental's 97.8) and narrow_gap's fastest 0.830 s (two_layer 0.820), two
+    GPU misses for the baseline's one (README, the hybrid method).
     constraint: one of CONSTRAINT_TREATMENTS.  penalty: rho, the weight of the violation
     (cv is O(1) for a clear violation, g spans about 1 across the front).
     step_size 0.05 rather than 0.02 (measured while it drove the boundary passes too):
