@@ -3,12 +3,13 @@
 `naive_step` follows Zhang & Li 2007 / Li & Zhang 2009 step by step with Python loops
 (pool, parents, child, ideal, archive nadir without dominance-resistant points,
 normalised scalarisation, CDP with the epsilon level, sequential or batched replacement
-honouring nr) and uses the same random numbers as `moead.step` (the same
+honouring nr, or the steady-state loop that mates each child after the previous one has
+replaced) and uses the same random numbers as `moead.step` (the same
 `draw_uniforms` block, the kernels of `variation.py`, which tests/test_variation.py
 checks against their distributions).
 Every generation of a short run must give the same population, bit for bit up to
 float64 rounding. The cases are chosen so that the switches matter: the oracle's
-sequential and batched replacements, neighbourhood-only and all-eligible pools,
+sequential, batched and steady-state updates, neighbourhood-only and all-eligible pools,
 archive and population nadirs, both signs of PBI's penalty, and children that copy a
 parent replacing or not (`drop_copies`) give different populations here (asserted
 below), so a step that ignored any of them would fail.
@@ -77,61 +78,88 @@ def naive_nadir(held, ideal, keep_resistant=False):
     return np.max(kept, axis=0)
 
 
-def naive_step(state, key, evaluate, options, *, sequential=None, all_eligible=False,
+def naive_child(u, i, x, neighbours, options, all_eligible):
+    """Subproblem i's child of the population x, whether it copies x_i or a parent, and
+    its visiting order (steps 2.1-2.2 and 2.4's order; K = P here: the papers' loop)."""
+    nearby = u["pool"][i] < options.delta
+    pool = list(neighbours[i]) if nearby else list(range(P))
+    first = min(int(u["first"][i] * len(pool)), len(pool) - 1)
+    offset = min(int(u["second"][i] * (len(pool) - 1)), len(pool) - 2)
+    a, b = pool[first], pool[(first + 1 + offset) % len(pool)]
+    if options.variation == "sbx":
+        c1, c2 = sbx(u["pair"][i], u["spread"][i], u["cross"][i], u["swap"][i], x[a], x[b],
+                     LOWER, UPPER, options.eta_c, options.p_c)
+        trial = c1 if u["pick"][i] < 0.5 else c2
+    else:
+        trial = de_rand_1(u["cross"][i], u["repair"][i], x[i], x[a], x[b], LOWER, UPPER,
+                          options.de_f, options.de_cr)
+    child = np.asarray(polynomial_mutation(u["mutate_r"][i], u["mutate"][i], trial, LOWER, UPPER,
+                                           options.eta_m, 1.0 / N))
+    copy = any(np.array_equal(child, x[j]) for j in (a, b, i))
+    if nearby and not all_eligible:                              # the pool in random order
+        visits = [neighbours[i][k] for k in np.argsort(u["visit"][i][:neighbours.shape[1]], kind="stable")]
+    else:                                                        # everyone in random order
+        visits = list(np.argsort(u["visit"][i], kind="stable"))
+    return child, copy, visits
+
+
+def naive_step(state, key, evaluate, options, *, update=None, all_eligible=False,
                nadir_of=("population", "archive"), keep_resistant=False, pbi_sign=1.0, drop_copies=None):
     """The next (x, f, cv, ideal); the keyword switches give the deliberately wrong
     variants used to show that the comparison can fail."""
-    sequential = options.update == "sequential" if sequential is None else sequential
+    update = options.update if update is None else update
+    sequential = update == "sequential"
     drop_copies = options.drop_copies if drop_copies is None else drop_copies
     x, f, cv = (np.asarray(a) for a in (state.x, state.f, state.cv))
     weights, neighbours = np.asarray(state.weights), np.asarray(state.neighbours)
-    size = neighbours.shape[1]                                  # K = P here: the papers' loop
     u = {k: np.asarray(v) for k, v in draw_uniforms(
         key, P, x.dtype, **moead._draw_widths(N, P, options.variation)).items()}
-    p_m = 1.0 / N
-
-    children, visits, copies = [], [], []
-    for i in range(P):                                          # step 2.1-2.2
-        nearby = u["pool"][i] < options.delta
-        pool = list(neighbours[i]) if nearby else list(range(P))
-        first = min(int(u["first"][i] * len(pool)), len(pool) - 1)
-        offset = min(int(u["second"][i] * (len(pool) - 1)), len(pool) - 2)
-        a, b = pool[first], pool[(first + 1 + offset) % len(pool)]
-        if options.variation == "sbx":
-            c1, c2 = sbx(u["pair"][i], u["spread"][i], u["cross"][i], u["swap"][i], x[a], x[b],
-                         LOWER, UPPER, options.eta_c, options.p_c)
-            trial = c1 if u["pick"][i] < 0.5 else c2
-        else:
-            trial = de_rand_1(u["cross"][i], u["repair"][i], x[i], x[a], x[b], LOWER, UPPER,
-                              options.de_f, options.de_cr)
-        children.append(np.asarray(polynomial_mutation(u["mutate_r"][i], u["mutate"][i], trial,
-                                                       LOWER, UPPER, options.eta_m, p_m)))
-        copies.append(any(np.array_equal(children[-1], x[j]) for j in (a, b, i)))
-        if nearby and not all_eligible:                          # the pool in random order
-            visits.append([neighbours[i][k] for k in np.argsort(u["visit"][i][:size], kind="stable")])
-        else:                                                    # everyone in random order
-            visits.append(list(np.argsort(u["visit"][i], kind="stable")))
-    children = np.stack(children)
-    # Compiled, as in the step: eager dispatch rounds the objectives differently (by an
-    # ulp), and a child that copies a member must tie with it exactly, as it does there.
-    f_children, cv_children = (np.asarray(a) for a in jax.jit(evaluate)(jnp.asarray(children)))
-
-    ideal = np.minimum(np.asarray(state.ideal), f_children.min(axis=0))        # step 2.3
-    held = []                                                     # the nadir's sources
-    if "population" in nadir_of:
-        held.append(f)
-    if "archive" in nadir_of and np.asarray(state.archive.valid).any():
-        held.append(np.asarray(state.archive.f)[np.asarray(state.archive.valid)])
-    nadir = naive_nadir(np.concatenate(held), ideal, keep_resistant)
-    scale = np.where(nadir - ideal > 0, nadir - ideal, 1.0)
+    archive_f = np.asarray(state.archive.f)[np.asarray(state.archive.valid)]
     generation, tc = int(state.generation), options.epsilon_generations
     epsilon = float(state.epsilon_0) * (1 - generation / tc) ** options.epsilon_exponent \
         if generation < tc else 0.0
     level = lambda v: 0.0 if v <= epsilon else float(v)
 
-    def g(values, j):
-        return naive_g(values, weights[j], ideal, scale, options.decomposition, options.theta,
-                       pbi_sign)
+    def normalisation(population_f, ideal):
+        held = []                                                 # the nadir's sources
+        if "population" in nadir_of:
+            held.append(population_f)
+        if "archive" in nadir_of and len(archive_f):
+            held.append(archive_f)
+        nadir = naive_nadir(np.concatenate(held), ideal, keep_resistant)
+        return np.where(nadir - ideal > 0, nadir - ideal, 1.0)
+
+    def scorer(ideal, scale):
+        return lambda values, j: naive_g(values, weights[j], ideal, scale, options.decomposition,
+                                         options.theta, pbi_sign)
+
+    # Compiled, as in the step: eager dispatch rounds the objectives differently (by an
+    # ulp), and a child that copies a member must tie with it exactly, as it does there.
+    evaluate = jax.jit(evaluate)
+    if update == "steady_state":                                 # Zhang & Li 2007, child by child
+        new_x, new_f, new_cv, ideal = x.copy(), f.copy(), cv.copy(), np.asarray(state.ideal)
+        for i in range(P):
+            child, copy, visits = naive_child(u, i, new_x, neighbours, options, all_eligible)
+            f_child, cv_child = (np.asarray(a)[0] for a in evaluate(jnp.asarray(child[None])))
+            ideal = np.minimum(ideal, f_child)
+            g = scorer(ideal, normalisation(new_f, ideal))
+            if drop_copies and copy:
+                continue
+            replaced = 0
+            for j in visits:
+                if replaced == options.nr:
+                    break
+                if naive_better(g(new_f[j], j), level(new_cv[j]), g(f_child, j), level(cv_child)):
+                    continue
+                replaced += 1
+                new_x[j], new_f[j], new_cv[j] = child, f_child, cv_child
+        return new_x, new_f, new_cv, ideal
+
+    children, copies, visits = zip(*(naive_child(u, i, x, neighbours, options, all_eligible) for i in range(P)))
+    children = np.stack(children)
+    f_children, cv_children = (np.asarray(a) for a in evaluate(jnp.asarray(children)))
+    ideal = np.minimum(np.asarray(state.ideal), f_children.min(axis=0))        # step 2.3
+    g = scorer(ideal, normalisation(f, ideal))
 
     new_x, new_f, new_cv = x.copy(), f.copy(), cv.copy()
     chosen = {}
@@ -177,6 +205,9 @@ CASES = {
     # Half the pairs left uncrossed, so that about a sixth of the children copy a parent
     # (unmutated with probability (1 - 1/6)^6) while MW2 is still infeasible.
     "tchebycheff-sequential-sbx-copies": (mw2, dict(p_c=0.5, drop_copies=True)),
+    # Zhang & Li 2007's loop, on MW2 while it is infeasible (the CDP ranks by cv) and with the
+    # epsilon level, so that every rule of the comparison is read child by child.
+    "tchebycheff-steady_state-sbx-epsilon": (mw2, dict(update="steady_state", epsilon_generations=4.0)),
 }
 
 
@@ -222,6 +253,7 @@ def differs(states, problem, options, wrong_options=None, **wrong):
     return False
 
 
+OTHER_UPDATE = {"sequential": "batched", "batched": "sequential", "steady_state": "sequential"}
 # The switches each case must be sensitive to; together they cover every switch.
 SENSITIVE = {
     "tchebycheff-sequential-sbx": ("pool", "update"),
@@ -230,6 +262,7 @@ SENSITIVE = {
     "weighted_sum-batched-de-epsilon": ("pool", "epsilon"),
     "tchebycheff-sequential-sbx-epsilon": ("pool", "update", "epsilon"),
     "tchebycheff-sequential-sbx-copies": ("pool", "update", "copies"),
+    "tchebycheff-steady_state-sbx-epsilon": ("pool", "update", "epsilon"),
 }
 
 
@@ -239,7 +272,7 @@ def test_the_cases_tell_the_switches_apart(case):
     name, problem, options, states = case
     wrong = {
         "pool": lambda: differs(states, problem, options, all_eligible=True),
-        "update": lambda: differs(states, problem, options, sequential=options.update != "sequential"),
+        "update": lambda: differs(states, problem, options, update=OTHER_UPDATE[options.update]),
         "pbi": lambda: differs(states, problem, options, pbi_sign=-1.0),
         "epsilon": lambda: differs(states, problem, options,
                                    dataclasses.replace(options, epsilon_generations=0.0)),

@@ -144,7 +144,7 @@ class OptimizeResult:
       archive_x: (k, n) their decision vectors, same order.
       history: name -> (generations,) per-generation arrays (see `run`).
       algorithm: "moead", "nsga2" or "pso".
-      update: MOEA/D's replacement variant, "sequential" or "batched";
+      update: MOEA/D's update, "sequential", "batched" or "steady_state";
         "batched" for NSGA-II and PSO, whose whole population moves at once.
       evaluations: evaluate() rows spent, P * (1 + generations).
       options: the options dataclass used.

@@ -33,6 +33,13 @@ One generation (`step`):
      population and picks its (at most nr) subproblems at once; every
      subproblem then keeps the CDP-best of the children that chose it (each of
      which is at least as good as its current solution). nr still holds.
+   - "steady_state": Zhang & Li 2007's own loop, steps 2 to 4 child by child:
+     child i is mated from the population as children 0..i-1 left it,
+     evaluated alone (P `evaluate` calls of one row), the ideal point and the
+     normalisation updated by it, then it replaces as above
+     (`steady_state_update`). What a later child is made from is then what
+     the earlier ones found, as in pymoo's MOEA/D; the other two make every
+     child from the start of the generation so that one call evaluates them.
    With `drop_copies` a child that equals one of its parents or its own
    subproblem's solution, bit for bit, takes no subproblem (see MOEADOptions).
 5. The children enter the external archive.
@@ -40,6 +47,7 @@ One generation (`step`):
 from __future__ import annotations
 
 import dataclasses
+import functools
 import itertools
 import math
 from typing import NamedTuple
@@ -63,7 +71,7 @@ DECOMPOSITIONS = ("weighted_sum", "tchebycheff", "pbi")
 # (compiler.unroll): the thesis's P = 50 runs as one unrolled block, no loop at all.
 REPLACEMENT_UNROLL = 64
 VARIATIONS = ("sbx", "de")
-UPDATES = ("sequential", "batched")
+UPDATES = ("sequential", "batched", "steady_state")
 MAX_VISITS = 1024
 """Default cap on the subproblems a child mated from the whole population visits."""
 _STATIC = {"static": True}
@@ -79,7 +87,13 @@ class MOEADOptions:
       decomposition: "tchebycheff" (default), "weighted_sum" or "pbi" (static).
       variation: "sbx" (SBX + polynomial mutation) or "de" (DE/rand/1 +
         polynomial mutation, MOEA/D-DE) (static).
-      update: "sequential" or "batched" replacement (static).
+      update: "sequential" or "batched" replacement, or "steady_state" (each
+        child mated after the one before it has replaced; P evaluations of one
+        row per generation) (static). In Zhang & Li 2007's setting (T = nr =
+        20, delta 1, not normalised) steady_state matches pymoo's MOEA/D on
+        ZDT1-6 and DTLZ1-2 (ZDT6 0.0039, generational 0.0058; README's fronts
+        table) but collapses on MW1-3 under CDP and the epsilon level, so the
+        default stays "sequential".
       neighbourhood: T; None = 10 % of the population, at least 2 (static,
         read by `init`).
       archive_capacity: archive slots; None = population size (static, `init`).
@@ -419,27 +433,33 @@ def _choose_parents(u_first: Array, u_second: Array, from_neighbours: Array,
     return member(first), member(second)
 
 
+def _child(u: dict[str, Array], x_i: Array, x_a: Array, x_b: Array, lower: Array, upper: Array,
+           options: MOEADOptions) -> Array:
+    """(n,) the child of subproblem i, polynomially mutated (Zhang & Li 2007, step
+    2.2): one of the two SBX children of x_a, x_b (drawn by "pick"), or the
+    DE/rand/1 trial vector of x_i, x_a, x_b (Li & Zhang 2009). `u` holds one
+    subproblem's uniforms of `_draw_widths`."""
+    p_m = 1.0 / x_i.shape[0] if options.p_m is None else options.p_m
+    if options.variation == "sbx":
+        child_1, child_2 = sbx(u["pair"], u["spread"], u["cross"], u["swap"], x_a, x_b,
+                               lower, upper, options.eta_c, options.p_c)
+        trial = jnp.where(u["pick"] < 0.5, child_1, child_2)
+    else:
+        trial = de_rand_1(u["cross"], u["repair"], x_i, x_a, x_b, lower, upper,
+                          options.de_f, options.de_cr)
+    return polynomial_mutation(u["mutate_r"], u["mutate"], trial, lower, upper, options.eta_m, p_m)
+
+
 def _make_children(draws: dict[str, Array], x: Array, parent_a: Array, parent_b: Array,
                    lower: Array, upper: Array, options: MOEADOptions) -> Array:
-    """(P, n) one child per subproblem, polynomially mutated (Zhang & Li 2007,
-    step 2.2): one of the two SBX children of x[a], x[b] (drawn by "pick"), or
-    the DE/rand/1 trial vector of x[i], x[a], x[b] (Li & Zhang 2009). `draws`
-    holds the uniforms of `_draw_widths`."""
-    n = x.shape[1]
-    p_m = 1.0 / n if options.p_m is None else options.p_m
+    """(P, n) one child per subproblem (`_child`), all from the population x."""
+    return jax.vmap(lambda u, x_i, x_a, x_b: _child(u, x_i, x_a, x_b, lower, upper, options))(
+        draws, x, x[parent_a], x[parent_b])
 
-    def child(u, x_i, x_a, x_b):
-        if options.variation == "sbx":
-            child_1, child_2 = sbx(u["pair"], u["spread"], u["cross"], u["swap"], x_a, x_b,
-                                   lower, upper, options.eta_c, options.p_c)
-            trial = jnp.where(u["pick"] < 0.5, child_1, child_2)
-        else:
-            trial = de_rand_1(u["cross"], u["repair"], x_i, x_a, x_b, lower, upper,
-                              options.de_f, options.de_cr)
-        return polynomial_mutation(u["mutate_r"], u["mutate"], trial, lower, upper,
-                                   options.eta_m, p_m)
 
-    return jax.vmap(child)(draws, x, x[parent_a], x[parent_b])
+def _is_copy(child: Array, *members: Array) -> Array:
+    """(...) bool: the child (..., n) equals one of the members (..., n), every variable (`drop_copies`)."""
+    return functools.reduce(jnp.logical_or, (jnp.all(child == member, axis=-1) for member in members))
 
 
 def visit_width(population: int, neighbourhood: int, max_visits: int | None) -> int:
@@ -599,12 +619,11 @@ def step(state: MOEADState, key: Array, evaluate: Evaluate, lower: Array, upper:
     parent_a, parent_b = _choose_parents(u.pop("first"), u.pop("second"), from_neighbours,
                                          state.neighbours)
     visits, first = visiting_order(u.pop("visit"), from_neighbours, state.neighbours)  # (P, K)
+    if options.update == "steady_state":
+        return steady_state_update(state, u, parent_a, parent_b, visits, first, evaluate, lower, upper, options)
     children = _make_children(u, state.x, parent_a, parent_b, lower, upper, options)  # (P, n)
-    if options.drop_copies:
-        copy = jnp.all(children == state.x, axis=1)                            # (P,) its own solution
-        for parent in (parent_a, parent_b):
-            copy = copy | jnp.all(children == state.x[parent], axis=1)
-        first = first & ~copy[:, None]                                         # visits nothing
+    if options.drop_copies:                                                    # visits nothing
+        first = first & ~_is_copy(children, state.x, state.x[parent_a], state.x[parent_b])[:, None]
     f_children, cv_children = evaluate_population(evaluate, children)           # (P, m), (P,)
 
     ideal = jnp.minimum(state.ideal, finite_min(f_children))                   # (m,) step 2.3
@@ -625,6 +644,61 @@ def step(state: MOEADState, key: Array, evaluate: Evaluate, lower: Array, upper:
     f = jnp.where(replaced[:, None], f_children[take], state.f)
     cv = jnp.where(replaced, cv_children[take], state.cv)
 
+    archive = archive_update(state.archive, children, f_children, cv_children)
+    return state._replace(x=x, f=f, cv=cv, ideal=ideal, archive=archive)
+
+
+def steady_state_update(state: MOEADState, draws: dict[str, Array], parent_a: Array, parent_b: Array,
+                        visits: Array, first: Array, evaluate: Evaluate, lower: Array, upper: Array,
+                        options: MOEADOptions) -> MOEADState:
+    """Steps 2-4 of Zhang & Li 2007 one subproblem at a time (i = 0..P-1, lax.scan).
+
+    Child i is mated from x[a_i], x[b_i] (and x_i for DE) as children 0..i-1 left
+    them, evaluated alone, lowers the ideal point, and replaces, in its visiting
+    order, at most nr subproblems j where it is at least as good under CDP on
+    g(. | w_j), both it and x_j scored with that ideal and the nadir of the
+    population as it is then together with the generation's archive (`nadir`).
+    The pools, parents' indices, visiting orders and uniforms are those of the
+    other updates (drawn at the start of the generation); the children enter the
+    archive after the last one. pymoo's MOEA/D runs this loop (in a random order
+    of the subproblems, without normalisation or nr).
+
+    Args:
+      state: the start of the generation.
+      draws: the uniforms of `_make_children`, (P, ...) each.
+      parent_a, parent_b: (P,) int32 parents' indices.
+      visits, first: (P, K) visiting orders and their valid entries (`visiting_order`).
+      evaluate, lower, upper, options: as `step`.
+
+    Returns:
+      The next state.
+    """
+    population = state.x.shape[0]
+    epsilon = state_epsilon(state, options)
+
+    def one_child(carry, inputs):
+        x, f, cv, ideal = carry
+        index, u, a, b, visits_i, first_i = inputs
+        child = _child(u, x[index], x[a], x[b], lower, upper, options)           # (n,)
+        if options.drop_copies:
+            first_i = first_i & ~_is_copy(child, x[index], x[a], x[b])
+        f_child, cv_child = evaluate_population(evaluate, child[None])           # (1, m), (1,)
+        ideal = jnp.minimum(ideal, finite_min(f_child))
+        scale = normalisation(state._replace(f=f), ideal, options)
+        weights = state.weights[visits_i]                                     # (K, m)
+        g_child = scalarise(f_child, weights, ideal, scale, options.decomposition, options.theta)
+        g_now = scalarise(f[visits_i], weights, ideal, scale, options.decomposition, options.theta)
+        accepts = first_i & ~cdp_better(g_now, epsilon_level(cv[visits_i], epsilon), g_child,
+                                        epsilon_level(cv_child, epsilon))       # (K,)
+        target = jnp.where(_first_accepting(accepts, options.nr), visits_i, population)  # P: dropped
+        x = x.at[target].set(child, mode="drop")
+        f = f.at[target].set(f_child[0], mode="drop")
+        cv = cv.at[target].set(cv_child[0], mode="drop")
+        return (x, f, cv, ideal), (child, f_child[0], cv_child[0])
+
+    inputs = (jnp.arange(population, dtype=jnp.int32), draws, parent_a, parent_b, visits, first)
+    (x, f, cv, ideal), (children, f_children, cv_children) = jax.lax.scan(
+        one_child, (state.x, state.f, state.cv, state.ideal), inputs)
     archive = archive_update(state.archive, children, f_children, cv_children)
     return state._replace(x=x, f=f, cv=cv, ideal=ideal, archive=archive)
 
