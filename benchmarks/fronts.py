@@ -17,8 +17,9 @@ variant with the reference of its kind (MOEA/D with pymoo's MOEA/D where it exis
 else with pymoo's NSGA-II; NSGA-II with pymoo's NSGA-II): IGD / reference IGD, and
 the speed-up, reference run s / ur5jax run s. Besides ur5jax's defaults (Li & Zhang
 2009's nr = 2 and delta = 0.9, T = 10 % of P, objectives normalised, as the robot
-needs), MOEA/D also runs in Zhang & Li 2007's own setting (`moead-zl2007`), the one
-pymoo implements, for a like-for-like comparison.
+needs), MOEA/D also runs as Zhang & Li 2007's own algorithm (`moead-zl2007`: the
+steady-state loop and the paper's setting), the one pymoo implements, for a
+like-for-like comparison.
 
     python -m benchmarks.fronts [--problems zdt1,mw1] [--algorithms moead,nsga2] [--seeds 5]
                                 [--generations 250] [--population 100] [--x64] [--json FILE]
@@ -48,10 +49,12 @@ from ur5jax.optim.problems import PROBLEMS
 VARIANTS = {
     "moead-sequential": ("moead", dict(update="sequential")),
     "moead-batched": ("moead", dict(update="batched")),
-    # Zhang & Li 2007's own setting, which pymoo's MOEA/D follows: every improving
+    # Zhang & Li 2007's own algorithm, which pymoo's MOEA/D follows: its steady-state loop
+    # (each child mated from the population as the previous one left it), every improving
     # neighbour replaced (nr = T = 20, mating and replacement in the neighbourhood),
     # objectives not normalised.
-    "moead-zl2007": ("moead", dict(neighbourhood=20, nr=20, delta=1.0, normalise=False)),
+    "moead-zl2007": ("moead", dict(update="steady_state", neighbourhood=20, nr=20, delta=1.0,
+                                   normalise=False)),
     # The epsilon-level comparison (Takahama & Sakai 2006) ending at 80 % of the run
     # (an epsilon_generations below 1 is read as that share of the generations).
     "moead-epsilon": ("moead", dict(epsilon_generations=0.8)),
