@@ -18,8 +18,8 @@ else with pymoo's NSGA-II; NSGA-II with pymoo's NSGA-II): IGD / reference IGD, a
 the speed-up, reference run s / ur5jax run s. Besides ur5jax's defaults (Li & Zhang
 2009's nr = 2 and delta = 0.9, T = 10 % of P, objectives normalised, as the robot
 needs), MOEA/D also runs as Zhang & Li 2007's own algorithm (`moead-zl2007`: the
-steady-state loop and the paper's setting), the one pymoo implements, for a
-like-for-like comparison.
+steady-state loop and the paper's setting, with pymoo's neighbourhood-mating
+probability 0.9 as delta), the one pymoo implements, for a like-for-like comparison.
 
     python -m benchmarks.fronts [--problems zdt1,mw1] [--algorithms moead,nsga2] [--seeds 5]
                                 [--generations 250] [--population 100] [--x64] [--json FILE]
@@ -49,11 +49,14 @@ from ur5jax.optim.problems import PROBLEMS
 VARIANTS = {
     "moead-sequential": ("moead", dict(update="sequential")),
     "moead-batched": ("moead", dict(update="batched")),
-    # Zhang & Li 2007's own algorithm, which pymoo's MOEA/D follows: its steady-state loop
+    # Zhang & Li 2007's own algorithm as pymoo's MOEA/D runs it: the steady-state loop
     # (each child mated from the population as the previous one left it), every improving
-    # neighbour replaced (nr = T = 20, mating and replacement in the neighbourhood),
-    # objectives not normalised.
-    "moead-zl2007": ("moead", dict(update="steady_state", neighbourhood=20, nr=20, delta=1.0,
+    # neighbour replaced (nr = T = 20), objectives not normalised, and pymoo's
+    # prob_neighbor_mating = 0.9 as delta (here, as in Li & Zhang 2009, the other 10 %
+    # also replace in the whole population; pymoo replaces in the neighbourhood).  delta
+    # 0.9 against 1.0 over seeds 0-19: DTLZ1 0.0021 / 0.0024, ZDT4 0.0057 / 0.0060, the
+    # other five unconstrained problems within 2.5 %.
+    "moead-zl2007": ("moead", dict(update="steady_state", neighbourhood=20, nr=20, delta=0.9,
                                    normalise=False)),
     # The epsilon-level comparison (Takahama & Sakai 2006) ending at 80 % of the run
     # (an epsilon_generations below 1 is read as that share of the generations).

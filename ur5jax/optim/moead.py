@@ -90,9 +90,9 @@ class MOEADOptions:
       update: "sequential" or "batched" replacement, or "steady_state" (each
         child mated after the one before it has replaced; P evaluations of one
         row per generation) (static). In Zhang & Li 2007's setting (T = nr =
-        20, delta 1, not normalised) steady_state matches pymoo's MOEA/D on
-        ZDT1-6 and DTLZ1-2 (ZDT6 0.0039, generational 0.0058; README's fronts
-        table) but collapses on MW1-3 under CDP and the epsilon level, so the
+        20, not normalised; delta 0.9 as pymoo) steady_state is within 1.1x of
+        pymoo's MOEA/D on ZDT1-6 and DTLZ1-2 (ZDT6 0.0038, generational
+        0.0058; README's fronts table) but collapses on MW1-3 under CDP and the epsilon level, so the
         default stays "sequential".
       neighbourhood: T; None = 10 % of the population, at least 2 (static,
         read by `init`).
