@@ -205,9 +205,13 @@ CASES = {
     # Half the pairs left uncrossed, so that about a sixth of the children copy a parent
     # (unmutated with probability (1 - 1/6)^6) while MW2 is still infeasible.
     "tchebycheff-sequential-sbx-copies": (mw2, dict(p_c=0.5, drop_copies=True)),
-    # Zhang & Li 2007's loop, on MW2 while it is infeasible (the CDP ranks by cv) and with the
-    # epsilon level, so that every rule of the comparison is read child by child.
-    "tchebycheff-steady_state-sbx-epsilon": (mw2, dict(update="steady_state", epsilon_generations=4.0)),
+    # Zhang & Li 2007's loop: on ZDT1, where g decides (and ties: a child with a member's
+    # f1 must replace it, scored with the same rounding), and on MW2 while it is infeasible
+    # (the CDP ranks by cv) with the epsilon level and children that copy a parent, so that
+    # every rule of the comparison is read child by child.
+    "tchebycheff-steady_state-sbx": (zdt1, dict(update="steady_state")),
+    "tchebycheff-steady_state-sbx-epsilon-copies": (mw2, dict(
+        update="steady_state", epsilon_generations=4.0, p_c=0.5, drop_copies=True)),
 }
 
 
@@ -262,7 +266,8 @@ SENSITIVE = {
     "weighted_sum-batched-de-epsilon": ("pool", "epsilon"),
     "tchebycheff-sequential-sbx-epsilon": ("pool", "update", "epsilon"),
     "tchebycheff-sequential-sbx-copies": ("pool", "update", "copies"),
-    "tchebycheff-steady_state-sbx-epsilon": ("pool", "update", "epsilon"),
+    "tchebycheff-steady_state-sbx": ("pool", "update"),
+    "tchebycheff-steady_state-sbx-epsilon-copies": ("pool", "update", "epsilon", "copies"),
 }
 
 
@@ -318,8 +323,10 @@ def test_a_dominance_resistant_point_does_not_set_the_nadir(case):
     held = np.concatenate([np.asarray(state.f), np.asarray(state.archive.f)[np.asarray(state.archive.valid)]])
     resistant = jnp.asarray([held[:, 0].min() - 1e-4, held[:, 1].max() + 50.0])
     archive = state.archive
-    state = state._replace(archive=archive._replace(f=archive.f.at[0].set(resistant),
-                                                    valid=archive.valid.at[0].set(True)))
+    free = int(np.sum(np.asarray(archive.valid)))     # the first empty slot: no held point is lost
+    assert free < archive.valid.shape[0]
+    state = state._replace(archive=archive._replace(f=archive.f.at[free].set(resistant),
+                                                    valid=archive.valid.at[free].set(True)))
     assert float(moead.nadir(state)[1]) < float(resistant[1])
     step = jax.jit(moead.step, static_argnames=("evaluate",))
     following = step(state, key, problem, jnp.asarray(LOWER), jnp.asarray(UPPER), options)

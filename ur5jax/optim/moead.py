@@ -15,8 +15,9 @@ One generation (`step`):
    probability delta, else the whole population (Li & Zhang 2009, step 2.1).
 2. Make one child per subproblem from parents of its pool: SBX + polynomial
    mutation (Zhang & Li 2007) or DE/rand/1 + polynomial mutation (Li & Zhang
-   2009, step 2.2). All P children come from the population at the start of
-   the generation, so they are evaluated in ONE `evaluate` call.
+   2009, step 2.2). In the "sequential" and "batched" updates all P children
+   come from the population at the start of the generation, so they are
+   evaluated in ONE `evaluate` call ("steady_state": step 4).
 3. Update the ideal point with the children (Zhang & Li 2007, step 2.3);
    the nadir estimate is the worst value per objective of the population and
    the archive together, dominance-resistant points left out (see `nadir`);
@@ -25,7 +26,7 @@ One generation (`step`):
    members j of its pool in random order (a whole-population pool: T random
    members, `visiting_order`) and takes the place of x_j when y is
    at least as good under CDP (at the generation's epsilon level) on
-   g(. | w_j), at most nr times. Two variants:
+   g(. | w_j), at most nr times. Three variants:
    - "sequential": children applied one after another (i = 0..P-1) by
      `lax.scan`, each seeing the replacements of the ones before it, as in the
      papers' loop.
@@ -89,11 +90,13 @@ class MOEADOptions:
         polynomial mutation, MOEA/D-DE) (static).
       update: "sequential" or "batched" replacement, or "steady_state" (each
         child mated after the one before it has replaced; P evaluations of one
-        row per generation) (static). In Zhang & Li 2007's setting (T = nr =
-        20, not normalised; delta 0.9 as pymoo) steady_state is within 1.1x of
-        pymoo's MOEA/D on ZDT1-6 and DTLZ1-2 (ZDT6 0.0038, generational
-        0.0058; README's fronts table) but collapses on MW1-3 under CDP and the epsilon level, so the
-        default stays "sequential".
+        row per generation; with `normalise` the nadir is re-estimated after
+        every child, which makes a generation several times slower) (static).
+        In Zhang & Li 2007's setting (T = nr = 20, not normalised) with
+        pymoo's delta 0.9, steady_state is within 1.1x of pymoo's MOEA/D on
+        ZDT1-6 and DTLZ1-2 (ZDT6 0.0038, generational 0.0058; README's fronts
+        table) but collapses on MW1-3 under CDP and under the epsilon level,
+        so the default stays "sequential".
       neighbourhood: T; None = 10 % of the population, at least 2 (static,
         read by `init`).
       archive_capacity: archive slots; None = population size (static, `init`).
@@ -657,11 +660,13 @@ def steady_state_update(state: MOEADState, draws: dict[str, Array], parent_a: Ar
     them, evaluated alone, lowers the ideal point, and replaces, in its visiting
     order, at most nr subproblems j where it is at least as good under CDP on
     g(. | w_j), both it and x_j scored with that ideal and the nadir of the
-    population as it is then together with the generation's archive (`nadir`).
+    population as it is then together with the start-of-generation archive
+    (`nadir`).
     The pools, parents' indices, visiting orders and uniforms are those of the
     other updates (drawn at the start of the generation); the children enter the
     archive after the last one. pymoo's MOEA/D runs this loop (in a random order
-    of the subproblems, without normalisation or nr).
+    of the subproblems, without normalisation, nr or CDP, and replacing in the
+    neighbourhood also where the parents came from the whole population).
 
     Args:
       state: the start of the generation.
@@ -686,8 +691,13 @@ def steady_state_update(state: MOEADState, draws: dict[str, Array], parent_a: Ar
         ideal = jnp.minimum(ideal, finite_min(f_child))
         scale = normalisation(state._replace(f=f), ideal, options)
         weights = state.weights[visits_i]                                     # (K, m)
-        g_child = scalarise(f_child, weights, ideal, scale, options.decomposition, options.theta)
-        g_now = scalarise(f[visits_i], weights, ideal, scale, options.decomposition, options.theta)
+        # Child and current solutions scored in one array: XLA:CPU rounds a division of one
+        # row and of several differently (by an ulp), which would decide exact ties.
+        size = visits_i.shape[0]
+        g_both = scalarise(jnp.concatenate([jnp.broadcast_to(f_child, (size, f.shape[1])), f[visits_i]]),
+                           jnp.concatenate([weights, weights]), ideal, scale, options.decomposition,
+                           options.theta)                                       # (2K,)
+        g_child, g_now = g_both[:size], g_both[size:]
         accepts = first_i & ~cdp_better(g_now, epsilon_level(cv[visits_i], epsilon), g_child,
                                         epsilon_level(cv_child, epsilon))       # (K,)
         target = jnp.where(_first_accepting(accepts, options.nr), visits_i, population)  # P: dropped
