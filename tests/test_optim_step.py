@@ -108,6 +108,10 @@ def naive_step(state, key, evaluate, options, *, update=None, all_eligible=False
     """The next (x, f, cv, ideal); the keyword switches give the deliberately wrong
     variants used to show that the comparison can fail."""
     update = options.update if update is None else update
+    nr = options.nr
+    if options.steady_state_from is not None and int(state.generation) >= options.steady_state_from:
+        update = "steady_state"                                  # the second phase
+        nr = options.nr if options.steady_state_nr is None else options.steady_state_nr
     sequential = update == "sequential"
     drop_copies = options.drop_copies if drop_copies is None else drop_copies
     x, f, cv = (np.asarray(a) for a in (state.x, state.f, state.cv))
@@ -147,7 +151,7 @@ def naive_step(state, key, evaluate, options, *, update=None, all_eligible=False
                 continue
             replaced = 0
             for j in visits:
-                if replaced == options.nr:
+                if replaced == nr:
                     break
                 if naive_better(g(new_f[j], j), level(new_cv[j]), g(f_child, j), level(cv_child)):
                     continue
@@ -168,7 +172,7 @@ def naive_step(state, key, evaluate, options, *, update=None, all_eligible=False
             continue
         replaced = 0
         for k, j in enumerate(visits[c]):
-            if replaced == options.nr:
+            if replaced == nr:
                 break
             if j in visits[c][:k]:                               # a repeated draw
                 continue
@@ -212,6 +216,8 @@ CASES = {
     "tchebycheff-steady_state-sbx": (zdt1, dict(update="steady_state")),
     "tchebycheff-steady_state-sbx-epsilon-copies": (mw2, dict(
         update="steady_state", epsilon_generations=4.0, p_c=0.5, drop_copies=True)),
+    # Two phases: sequential for generations 0-2, then steady-state with nr = 3.
+    "tchebycheff-switch-sbx": (zdt1, dict(steady_state_from=3, steady_state_nr=3)),
 }
 
 
@@ -268,6 +274,7 @@ SENSITIVE = {
     "tchebycheff-sequential-sbx-copies": ("pool", "update", "copies"),
     "tchebycheff-steady_state-sbx": ("pool", "update"),
     "tchebycheff-steady_state-sbx-epsilon-copies": ("pool", "update", "epsilon", "copies"),
+    "tchebycheff-switch-sbx": ("pool", "update", "switch", "late_nr"),
 }
 
 
@@ -282,6 +289,10 @@ def test_the_cases_tell_the_switches_apart(case):
         "epsilon": lambda: differs(states, problem, options,
                                    dataclasses.replace(options, epsilon_generations=0.0)),
         "copies": lambda: differs(states, problem, options, drop_copies=not options.drop_copies),
+        "switch": lambda: differs(states, problem, options,
+                                  dataclasses.replace(options, steady_state_from=None)),
+        "late_nr": lambda: differs(states, problem, options,
+                                   dataclasses.replace(options, steady_state_nr=None)),
     }
     for switch in SENSITIVE[name]:
         assert wrong[switch](), f"{name}: the oracle does not notice the {switch} switch"

@@ -67,6 +67,7 @@ spheres = [[%s]]
         (["--generations"], "needs a value"),
         (["--reference_point", "1"], "reference_point must be"),
         (["--options", '{"update": "bogus"}'], "update must be one of"),
+        (["--options", '{"steady_state_from": 0}'], "steady_state_from must be a positive integer"),
         (["--options.bogus", "1"], "unknown moead option 'options.bogus'"),
         (["--options.neighbourhood", "1000"], "options.neighbourhood must be in"),
         (["--seeds", "4294967296"], "seeds must be integers in"),

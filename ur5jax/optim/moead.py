@@ -117,6 +117,16 @@ class MOEADOptions:
         problems, MW3 and C1-DTLZ1 unchanged; batched: no gain). Not the default:
         on the robot at the thesis size (direct, 2000 generations, seeds 0-4) it
         left 3 of 5 `shelf` seeds without a feasible path (none without it).
+      steady_state_from: None (default) or a generation g > 0 from which on
+        `update` is "steady_state" (with nr = steady_state_nr), the earlier
+        generations run `update` as set (static). In README's fronts table
+        (P = 100 x 250, 5 seeds) the epsilon level with the sequential update for 50
+        generations, then the steady-state update with nr = 10, is within
+        1.07x of the reference on all eleven benchmark problems (ZDT6 0.0040,
+        epsilon level alone 0.0089) without the collapse the steady-state
+        update alone causes on MW1 and MW2, whose outcome is set in the first
+        generations. Not a default: the robot has not been measured with it.
+      steady_state_nr: nr after steady_state_from; None = nr.
       delta: probability of mating within the neighbourhood.
       nr: at most this many replacements per child.
       p_c: SBX crossover probability per pair.
@@ -146,6 +156,8 @@ class MOEADOptions:
     normalise: bool = dataclasses.field(default=True, metadata=_STATIC)
     max_visits: int | None = dataclasses.field(default=None, metadata=_STATIC)
     drop_copies: bool = dataclasses.field(default=False, metadata=_STATIC)
+    steady_state_from: int | None = dataclasses.field(default=None, metadata=_STATIC)
+    steady_state_nr: int | None = number(None, 1)
     delta: float = number(0.9, 0.0, 1.0)         # Li & Zhang 2009, section IV-C
     nr: int = number(2, 1)                       # Li & Zhang 2009, section IV-C
     p_c: float = number(1.0, 0.0, 1.0)           # Zhang & Li 2007, section V-A
@@ -165,8 +177,10 @@ class MOEADOptions:
                               ("update", UPDATES)):
             if getattr(self, name) not in allowed:
                 raise ValueError(f"MOEA/D {name} must be one of {allowed}, got {getattr(self, name)!r}")
-        if self.max_visits is not None and (not isinstance(self.max_visits, int) or self.max_visits < 1):
-            raise ValueError(f"MOEADOptions.max_visits must be a positive integer, got {self.max_visits!r}")
+        for name in ("max_visits", "steady_state_from"):
+            value = getattr(self, name)
+            if value is not None and (not isinstance(value, int) or isinstance(value, bool) or value < 1):
+                raise ValueError(f"MOEADOptions.{name} must be a positive integer, got {value!r}")
         check_numbers(self)
 
 
@@ -624,6 +638,23 @@ def step(state: MOEADState, key: Array, evaluate: Evaluate, lower: Array, upper:
     visits, first = visiting_order(u.pop("visit"), from_neighbours, state.neighbours)  # (P, K)
     if options.update == "steady_state":
         return steady_state_update(state, u, parent_a, parent_b, visits, first, evaluate, lower, upper, options)
+    if options.steady_state_from is not None:                                   # two phases
+        late = dataclasses.replace(options, update="steady_state", steady_state_from=None,
+                                   nr=options.nr if options.steady_state_nr is None else options.steady_state_nr)
+        early = dataclasses.replace(options, steady_state_from=None)
+        return jax.lax.cond(
+            state.generation >= options.steady_state_from,
+            lambda: steady_state_update(state, u, parent_a, parent_b, visits, first, evaluate, lower, upper, late),
+            lambda: _generational_update(state, u, parent_a, parent_b, visits, first, evaluate, lower, upper,
+                                         early))
+    return _generational_update(state, u, parent_a, parent_b, visits, first, evaluate, lower, upper, options)
+
+
+def _generational_update(state: MOEADState, u: dict[str, Array], parent_a: Array, parent_b: Array,
+                         visits: Array, first: Array, evaluate: Evaluate, lower: Array, upper: Array,
+                         options: MOEADOptions) -> MOEADState:
+    """Steps 2-5 for the "sequential" and "batched" updates: all P children from the
+    start of the generation, evaluated in one call (arguments as `steady_state_update`)."""
     children = _make_children(u, state.x, parent_a, parent_b, lower, upper, options)  # (P, n)
     if options.drop_copies:                                                    # visits nothing
         first = first & ~_is_copy(children, state.x, state.x[parent_a], state.x[parent_b])[:, None]
