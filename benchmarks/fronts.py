@@ -61,11 +61,16 @@ VARIANTS = {
     # The epsilon-level comparison (Takahama & Sakai 2006) ending at 80 % of the run
     # (an epsilon_generations below 1 is read as that share of the generations).
     "moead-epsilon": ("moead", dict(epsilon_generations=0.8)),
+    # The epsilon level with ur5jax's defaults for 50 generations, then the steady-state
+    # update with nr = 10 (`steady_state_from`): the first generations decide the
+    # constrained problems, the steady-state loop converges the rest.
+    "moead-epsilon-steady": ("moead", dict(epsilon_generations=0.8, steady_state_from=50, steady_state_nr=10)),
     "nsga2": ("nsga2", {}),
     "nsga2-epsilon": ("nsga2", dict(epsilon_generations=0.8)),
 }
 REFERENCE = {"moead-sequential": "pymoo-moead", "moead-batched": "pymoo-moead",
              "moead-zl2007": "pymoo-moead", "moead-epsilon": "pymoo-moead",
+             "moead-epsilon-steady": "pymoo-moead",
              "nsga2": "pymoo-nsga2", "nsga2-epsilon": "pymoo-nsga2"}
 """Each variant's reference (pymoo's NSGA-II where pymoo's MOEA/D refuses constraints)."""
 
