@@ -125,7 +125,8 @@ class MOEADOptions:
         1.07x of the reference on all eleven benchmark problems (ZDT6 0.0040,
         epsilon level alone 0.0089) without the collapse the steady-state
         update alone causes on MW1 and MW2, whose outcome is set in the first
-        generations. Not a default: the robot has not been measured with it.
+        generations. Not a default: on the robot at the thesis size (direct,
+        seeds 0-1) it gave hypervolume 2513 / 2206 against CDP's 2866-3112.
       steady_state_nr: nr after steady_state_from; None = nr.
       delta: probability of mating within the neighbourhood.
       nr: at most this many replacements per child.
