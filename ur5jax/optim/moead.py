@@ -640,14 +640,12 @@ def step(state: MOEADState, key: Array, evaluate: Evaluate, lower: Array, upper:
     if options.update == "steady_state":
         return steady_state_update(state, u, parent_a, parent_b, visits, first, evaluate, lower, upper, options)
     if options.steady_state_from is not None:                                   # two phases
-        late = dataclasses.replace(options, update="steady_state", steady_state_from=None,
-                                   nr=options.nr if options.steady_state_nr is None else options.steady_state_nr)
-        early = dataclasses.replace(options, steady_state_from=None)
+        late = options if options.steady_state_nr is None else dataclasses.replace(options, nr=options.steady_state_nr)
         return jax.lax.cond(
             state.generation >= options.steady_state_from,
             lambda: steady_state_update(state, u, parent_a, parent_b, visits, first, evaluate, lower, upper, late),
             lambda: _generational_update(state, u, parent_a, parent_b, visits, first, evaluate, lower, upper,
-                                         early))
+                                         options))
     return _generational_update(state, u, parent_a, parent_b, visits, first, evaluate, lower, upper, options)
 
 
