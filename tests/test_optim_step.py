@@ -252,6 +252,36 @@ def test_step_matches_the_papers_loop(case):
         np.testing.assert_allclose(np.asarray(following.ideal), ideal, rtol=0, atol=1e-12)
 
 
+def test_each_steady_state_child_is_scored_with_the_nadir_of_the_population_it_meets(case):
+    """The steady-state loop recomputes the scale only after a child that replaced
+    something or lowered the ideal (`moead._steady_state_scan`); every child must still be
+    scored with nadir - ideal of the population as it met it and the ideal after it."""
+    name, problem, options, states = case
+    if "steady_state" not in name and "switch" not in name:
+        pytest.skip("no steady-state generation in this case")
+    scan = jax.jit(moead._steady_state_scan, static_argnames=("evaluate", "options"))
+    checked = moved = 0
+    for state, key in states[:-1]:
+        if options.update != "steady_state" and int(state.generation) < options.steady_state_from:
+            continue
+        late = dataclasses.replace(options, update="steady_state", steady_state_from=None,
+                                   nr=options.steady_state_nr or options.nr)
+        population, n = state.x.shape
+        width = moead.visit_width(population, state.neighbours.shape[1], late.max_visits)
+        u = draw_uniforms(key, population, state.x.dtype, **moead._draw_widths(n, width, late.variation))
+        from_neighbours = u.pop("pool") < late.delta
+        a, b = moead._choose_parents(u.pop("first"), u.pop("second"), from_neighbours, state.neighbours)
+        visits, first = moead.visiting_order(u.pop("visit"), from_neighbours, state.neighbours)
+        _, _, (f_met, ideal_met, scale_met) = scan(state, u, a, b, visits, first, problem,
+                                                   jnp.asarray(LOWER), jnp.asarray(UPPER), late)
+        for i in range(population):
+            expected = moead.normalisation(state._replace(f=f_met[i]), ideal_met[i], late)
+            np.testing.assert_allclose(np.asarray(scale_met[i]), np.asarray(expected), rtol=0, atol=1e-12)
+        moved += len({tuple(np.asarray(v)) for v in ideal_met}) > 1
+        checked += 1
+    assert checked and moved   # some child lowered the ideal within a generation
+
+
 def differs(states, problem, options, wrong_options=None, **wrong):
     """Whether the wrong variant of the oracle (other switches or other options)
     gives another population somewhere along the run."""

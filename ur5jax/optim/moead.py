@@ -708,18 +708,38 @@ def steady_state_update(state: MOEADState, draws: dict[str, Array], parent_a: Ar
     Returns:
       The next state.
     """
+    (x, f, cv, ideal), (children, f_children, cv_children), _ = _steady_state_scan(
+        state, draws, parent_a, parent_b, visits, first, evaluate, lower, upper, options)
+    archive = archive_update(state.archive, children, f_children, cv_children)
+    return state._replace(x=x, f=f, cv=cv, ideal=ideal, archive=archive)
+
+
+def _steady_state_scan(state: MOEADState, draws, parent_a, parent_b, visits, first, evaluate: Evaluate,
+                       lower: Array, upper: Array, options: MOEADOptions):
+    """`steady_state_update`'s loop: ((x, f, cv, ideal) after the last child, (children,
+    their f, their cv), and per child the population's f it met (P, P, m), the ideal
+    (P, m) and the scale (P, m) it was scored with, for tests; unused outputs cost
+    nothing under jit)."""
     population = state.x.shape[0]
     epsilon = state_epsilon(state, options)
 
     def one_child(carry, inputs):
-        x, f, cv, ideal = carry
+        x, f, cv, ideal, scale, stale = carry
         index, u, a, b, visits_i, first_i = inputs
         child = _child(u, x[index], x[a], x[b], lower, upper, options)           # (n,)
         if options.drop_copies:
             first_i = first_i & ~_is_copy(child, x[index], x[a], x[b])
         f_child, cv_child = evaluate_population(evaluate, child[None])           # (1, m), (1,)
-        ideal = jnp.minimum(ideal, finite_min(f_child))
-        scale = normalisation(state._replace(f=f), ideal, options)
+        lowered = jnp.minimum(ideal, finite_min(f_child))
+        # The scale is a function of the population's f and the ideal alone (the archive is
+        # the generation's start): recomputed only where either changed since the last
+        # child, so the same bits without the nadir's two sorts of P + C rows for each
+        # child after one that replaced nothing (under a vmap the cond computes both).
+        stale = stale | jnp.any(lowered != ideal)
+        ideal = lowered
+        if options.normalise:
+            scale = jax.lax.cond(stale, lambda: normalisation(state._replace(f=f), ideal, options),
+                                 lambda: scale)
         weights = state.weights[visits_i]                                     # (K, m)
         # Child and current solutions scored in one array: XLA:CPU rounds a division of one
         # row and of several differently (by an ulp), which would decide exact ties.
@@ -730,17 +750,18 @@ def steady_state_update(state: MOEADState, draws: dict[str, Array], parent_a: Ar
         g_child, g_now = g_both[:size], g_both[size:]
         accepts = first_i & ~cdp_better(g_now, epsilon_level(cv[visits_i], epsilon), g_child,
                                         epsilon_level(cv_child, epsilon))       # (K,)
-        target = jnp.where(_first_accepting(accepts, options.nr), visits_i, population)  # P: dropped
+        replaces = _first_accepting(accepts, options.nr)                      # (K,)
+        target = jnp.where(replaces, visits_i, population)                       # P: dropped
+        met = (f, ideal, scale)
         x = x.at[target].set(child, mode="drop")
         f = f.at[target].set(f_child[0], mode="drop")
         cv = cv.at[target].set(cv_child[0], mode="drop")
-        return (x, f, cv, ideal), (child, f_child[0], cv_child[0])
+        return (x, f, cv, ideal, scale, jnp.any(replaces)), ((child, f_child[0], cv_child[0]), met)
 
     inputs = (jnp.arange(population, dtype=jnp.int32), draws, parent_a, parent_b, visits, first)
-    (x, f, cv, ideal), (children, f_children, cv_children) = jax.lax.scan(
-        one_child, (state.x, state.f, state.cv, state.ideal), inputs)
-    archive = archive_update(state.archive, children, f_children, cv_children)
-    return state._replace(x=x, f=f, cv=cv, ideal=ideal, archive=archive)
+    start = (state.x, state.f, state.cv, state.ideal, jnp.ones_like(state.ideal), jnp.array(True))  # stale: compute
+    (x, f, cv, ideal, _, _), (made, met) = jax.lax.scan(one_child, start, inputs)
+    return (x, f, cv, ideal), made, met
 
 
 run = make_run(step)  # run(state, evaluate, lower, upper, generations, options)
