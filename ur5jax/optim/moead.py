@@ -91,7 +91,8 @@ class MOEADOptions:
       update: "sequential" or "batched" replacement, or "steady_state" (each
         child mated after the one before it has replaced; P evaluations of one
         row per generation; with `normalise` the nadir is re-estimated after
-        every child, which makes a generation several times slower) (static).
+        every child that replaced something or lowered the ideal, which makes
+        a generation about twice as slow) (static).
         In Zhang & Li 2007's setting (T = nr = 20, not normalised) with
         pymoo's delta 0.9, steady_state is within 1.1x of pymoo's MOEA/D on
         ZDT1-6 and DTLZ1-2 (ZDT6 0.0038, generational 0.0058; README's fronts
