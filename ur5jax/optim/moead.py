@@ -719,8 +719,8 @@ def _steady_state_scan(state: MOEADState, draws, parent_a, parent_b, visits, fir
                        lower: Array, upper: Array, options: MOEADOptions):
     """`steady_state_update`'s loop: ((x, f, cv, ideal) after the last child, (children,
     their f, their cv), and per child the population's f it met (P, P, m), the ideal
-    (P, m) and the scale (P, m) it was scored with, for tests; unused outputs cost
-    nothing under jit)."""
+    (P, m) and the scale (P, m) it was scored with, which the tests read and
+    steady_state_update drops)."""
     population = state.x.shape[0]
     epsilon = state_epsilon(state, options)
 
