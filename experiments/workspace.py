@@ -6,7 +6,8 @@ Thesis (4-12): q_i = q_i^min + (q_i^max - q_i^min) Rand, N joint states drawn un
 over the ranges of Table 4-3 (+-2 pi every joint), N = 60,000 as in figure 4-10 with
 --full (20,000 by default; fixed seed).  Their flange positions (forward kinematics) are
 projected on the xoy, yoz and xoz planes and coloured by the manipulability
-w = sqrt(det(J J^T)) (Yoshikawa 1985; ur5jax.manipulability).
+w = sqrt(det(J J^T)) (Yoshikawa 1985; ur5jax.manipulability computes it as |det J|,
+the same number for the UR5's square J, without the root of rounding noise).
 
 Singular region: the thesis marks it (figure 4-10, the white areas) without a threshold.
 Here a sample is singular when w < ProblemConfig.min_manipulability (0.01), the

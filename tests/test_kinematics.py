@@ -206,6 +206,19 @@ def test_manipulability_vanishes_at_singularity(robot64):
     wrist_singular[4] = 0.0  # q5 = 0 aligns joints 4 and 6
     elbow_singular = generic.copy()
     elbow_singular[2] = 0.0  # arm stretched
-    m = np.asarray(ur5jax.manipulability(robot64, np.stack([generic, wrist_singular, elbow_singular])))
+    q = np.stack([generic, wrist_singular, elbow_singular])
+    m = np.asarray(ur5jax.manipulability(robot64, q))
     assert m[0] > 1e-3
-    assert m[1] < 1e-9 and m[2] < 1e-9
+    # |det J| vanishes to float64 rounding of the 6 x 6 determinant (about 1e-17 here);
+    # sqrt(det(J J^T)) left the square root of that rounding, up to 1e-9
+    assert m[1] < 1e-14 and m[2] < 1e-14
+    gradient = jax.grad(lambda q: jnp.sum(ur5jax.manipulability(robot64, q)))(jnp.asarray(q))
+    assert bool(jnp.all(jnp.isfinite(gradient)))   # the root's derivative is unbounded at w = 0
+
+
+def test_manipulability_is_yoshikawas_measure(robot64):
+    """w = sqrt(det(J J^T)) (Yoshikawa 1985), which for the UR5's square J is |det J|."""
+    q = np.random.default_rng(3).uniform(-np.pi, np.pi, (20, 6))
+    j = np.asarray(ur5jax.jacobian(robot64, q))
+    expected = np.sqrt(np.linalg.det(j @ np.swapaxes(j, -1, -2)))
+    np.testing.assert_allclose(np.asarray(ur5jax.manipulability(robot64, q)), expected, rtol=1e-9)

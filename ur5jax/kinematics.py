@@ -142,8 +142,17 @@ def jacobian(robot: Robot, q) -> jax.Array:
 
 
 def manipulability(robot: Robot, q) -> jax.Array:
-    """Yoshikawa manipulability sqrt(det(J J^T)) (...,); zero at singular states."""
+    """Yoshikawa manipulability w = sqrt(det(J J^T)) (...,) (Yoshikawa 1985); zero at
+    singular states.
+
+    For a square J (the UR5: 6 x 6) w = |det J|, computed so: sqrt(det(J J^T)) takes
+    the root of a number that at a singular state is rounding noise, so its w is the
+    square root of that noise (float64: about 1e-9 at the UR5's wrist singularity, where
+    |det J| gives about 1e-17), and its gradient is unbounded there (d sqrt(u) / du =
+    1 / (2 sqrt(u))); |det J|'s is the cofactor matrix, finite everywhere."""
     j = jacobian(robot, q)
+    if j.shape[-1] == j.shape[-2]:
+        return jnp.abs(jnp.linalg.det(j))
     return jnp.sqrt(jnp.maximum(jnp.linalg.det(j @ jnp.swapaxes(j, -1, -2)), 0.0))
 
 
