@@ -264,17 +264,11 @@ def test_each_steady_state_child_is_scored_with_the_nadir_of_the_population_it_m
     for state, key in states[:-1]:
         if options.update != "steady_state" and int(state.generation) < options.steady_state_from:
             continue
-        late = dataclasses.replace(options, update="steady_state", steady_state_from=None,
-                                   nr=options.steady_state_nr or options.nr)
-        population, n = state.x.shape
-        width = moead.visit_width(population, state.neighbours.shape[1], late.max_visits)
-        u = draw_uniforms(key, population, state.x.dtype, **moead._draw_widths(n, width, late.variation))
-        from_neighbours = u.pop("pool") < late.delta
-        a, b = moead._choose_parents(u.pop("first"), u.pop("second"), from_neighbours, state.neighbours)
-        visits, first = moead.visiting_order(u.pop("visit"), from_neighbours, state.neighbours)
+        late = moead.late_options(options)
+        u, a, b, visits, first = moead.generation_draws(state, key, options)
         _, _, (f_met, ideal_met, scale_met) = scan(state, u, a, b, visits, first, problem,
                                                    jnp.asarray(LOWER), jnp.asarray(UPPER), late)
-        for i in range(population):
+        for i in range(state.x.shape[0]):
             expected = moead.normalisation(state._replace(f=f_met[i]), ideal_met[i], late)
             np.testing.assert_allclose(np.asarray(scale_met[i]), np.asarray(expected), rtol=0, atol=1e-12)
         moved += len({tuple(np.asarray(v)) for v in ideal_met}) > 1

@@ -617,6 +617,26 @@ def batched_replacement(g_current: Array, cv_current: Array, g_children: Array,
     return jnp.where(best_child < population, best_child, -1)
 
 
+def generation_draws(state: MOEADState, key: Array, options: MOEADOptions):
+    """One generation's random choices (steps 1-2 and the visiting orders): the uniforms
+    the children are made from (`_draw_widths`, "pool", "first", "second" and "visit"
+    taken out), parents' indices a, b (P,) int32, visiting orders and their valid
+    entries (P, K)."""
+    population, n = state.x.shape
+    width = visit_width(population, state.neighbours.shape[1], options.max_visits)
+    u = draw_uniforms(key, population, state.x.dtype, **_draw_widths(n, width, options.variation))
+    from_neighbours = u.pop("pool") < options.delta                            # (P,) bool
+    parent_a, parent_b = _choose_parents(u.pop("first"), u.pop("second"), from_neighbours,
+                                         state.neighbours)
+    visits, first = visiting_order(u.pop("visit"), from_neighbours, state.neighbours)  # (P, K)
+    return u, parent_a, parent_b, visits, first
+
+
+def late_options(options: MOEADOptions) -> MOEADOptions:
+    """The options of the generations from steady_state_from on: nr = steady_state_nr."""
+    return options if options.steady_state_nr is None else dataclasses.replace(options, nr=options.steady_state_nr)
+
+
 def step(state: MOEADState, key: Array, evaluate: Evaluate, lower: Array, upper: Array,
          options: MOEADOptions) -> MOEADState:
     """One MOEA/D generation (see the module docstring); P evaluations.
@@ -631,20 +651,14 @@ def step(state: MOEADState, key: Array, evaluate: Evaluate, lower: Array, upper:
     Returns:
       The next state (same generation counter; `run` advances it).
     """
-    population, n = state.x.shape
-    width = visit_width(population, state.neighbours.shape[1], options.max_visits)
-    u = draw_uniforms(key, population, state.x.dtype, **_draw_widths(n, width, options.variation))
-    from_neighbours = u.pop("pool") < options.delta                            # (P,) bool
-    parent_a, parent_b = _choose_parents(u.pop("first"), u.pop("second"), from_neighbours,
-                                         state.neighbours)
-    visits, first = visiting_order(u.pop("visit"), from_neighbours, state.neighbours)  # (P, K)
+    u, parent_a, parent_b, visits, first = generation_draws(state, key, options)
     if options.update == "steady_state":
         return steady_state_update(state, u, parent_a, parent_b, visits, first, evaluate, lower, upper, options)
     if options.steady_state_from is not None:                                   # two phases
-        late = options if options.steady_state_nr is None else dataclasses.replace(options, nr=options.steady_state_nr)
         return jax.lax.cond(
             state.generation >= options.steady_state_from,
-            lambda: steady_state_update(state, u, parent_a, parent_b, visits, first, evaluate, lower, upper, late),
+            lambda: steady_state_update(state, u, parent_a, parent_b, visits, first, evaluate, lower, upper,
+                                        late_options(options)),
             lambda: _generational_update(state, u, parent_a, parent_b, visits, first, evaluate, lower, upper,
                                          options))
     return _generational_update(state, u, parent_a, parent_b, visits, first, evaluate, lower, upper, options)
