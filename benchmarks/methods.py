@@ -180,7 +180,7 @@ class Scene:
             if variant.refinement:
                 return run_hybrid(state, start, m.evaluate, lower, upper, generations=CHUNK, options=options,
                                   config=self.refinement(variant))
-            return optim.run(state, m.evaluate, lower, upper, generations=CHUNK, options=options)
+            return optim.run(state, m.evaluate, lower, upper, generations=CHUNK, options=options, start=start)
 
         options = self.options()
         begin = time.perf_counter()

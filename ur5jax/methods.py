@@ -186,8 +186,9 @@ def run_chunk(name: str, state, start, evaluate, lower, upper, *, generations: i
               hybrid: HybridConfig):
     """Advance `state` by `generations` generations: `ur5jax.refine.run` for method `name`
     "hybrid" (`start`: the generations done, which fixes where its refinement passes
-    fall), else `optim.run`."""
+    fall), else `optim.run` (`start` keeps its branches on the generation branches
+    under the sweep's vmap over seeds)."""
     if name == "hybrid":
         return run_hybrid(state, start, evaluate, lower, upper, generations=generations, options=options,
                           config=hybrid)
-    return optim.run(state, evaluate, lower, upper, generations=generations, options=options)
+    return optim.run(state, evaluate, lower, upper, generations=generations, options=options, start=start)

@@ -536,7 +536,7 @@ def _run(state, start, arrays, static, lower, upper, generations, options, confi
     def one_generation(state, t):
         state = jax.lax.cond(t == 0, first_pass, lambda s: s, state)
         state = jax.lax.cond((t > 0) & (t % config.refine_every == 0), boundary_pass, lambda s: s, state)
-        state, history = optim.run(state, evaluate, lower, upper, generations=1, options=options)
+        state, history = optim.run(state, evaluate, lower, upper, generations=1, options=options, start=t)
         return state, {key: value[0] for key, value in history.items()}
 
     return jax.lax.scan(one_generation, state, jnp.asarray(start, jnp.int32) + jnp.arange(generations))

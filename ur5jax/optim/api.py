@@ -100,7 +100,7 @@ def init(key, evaluate: Evaluate, lower, upper, *, algorithm: str = "moead", pop
     return algorithm_.module.init(key, evaluate, lower, upper, population, options, initial_x)
 
 
-def run(state, evaluate: Evaluate, lower, upper, *, generations: int, options=None, **overrides):
+def run(state, evaluate: Evaluate, lower, upper, *, generations: int, options=None, start=None, **overrides):
     """Advance `state` by `generations` generations in one compiled `lax.scan`.
 
     Args:
@@ -110,6 +110,10 @@ def run(state, evaluate: Evaluate, lower, upper, *, generations: int, options=No
       generations: k (static).
       options, **overrides: see `make_options`; the fields read by `init`
         only (neighbourhood, archive_capacity, reference_point) are ignored.
+      start: None, or state.generation given apart (an int32 scalar), so that under a
+        vmap over states it stays one number and a step's branch on the generation
+        (MOEA/D's `steady_state_from`) is a branch, not a select of both sides
+        (`common.make_run`); the result is the same.
 
     Returns:
       (state, history): history maps "hypervolume", "feasible_fraction",
@@ -117,7 +121,7 @@ def run(state, evaluate: Evaluate, lower, upper, *, generations: int, options=No
     """
     name = algorithm_of(state)
     options = _step_options(make_options(name, options, **overrides))
-    return ALGORITHMS[name].module.run(state, evaluate, lower, upper, generations, options)
+    return ALGORITHMS[name].module.run(state, evaluate, lower, upper, generations, options, start)
 
 
 _INIT_ONLY = ("neighbourhood", "archive_capacity", "reference_point", "epsilon_quantile")

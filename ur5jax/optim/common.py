@@ -192,29 +192,40 @@ def make_run(step: Callable[..., Any]) -> Callable[..., tuple[Any, dict[str, Arr
     """Compile `generations` calls of `step` into one `lax.scan`.
 
     The returned function is
-      run(state, evaluate, lower, upper, generations, options) -> (state, history)
+      run(state, evaluate, lower, upper, generations, options, start=None) -> (state, history)
     compiled with `generations` and the static part of `evaluate` (`split_problem`)
     as constants: pass the same function object each time, or pytree problems of
     one shape, to reuse the compiled loop; history maps each key of
     `history_record` to a (generations,) array.
+
+    `start` (an int32 scalar, or None) is the generation count of `state`, given apart
+    from state.generation: each step then sees the generation as start + i, which under
+    a vmap over runs (the sweep's seeds, all at the same generation) stays one number,
+    so that a `lax.cond` on it (MOEA/D's `steady_state_from`) is a branch and not a
+    select that computes both sides every generation.  It must equal state.generation;
+    the result is the same as with None.
     """
 
-    def run(state, evaluate: Evaluate, lower, upper, generations: int, options):
+    def run(state, evaluate: Evaluate, lower, upper, generations: int, options, start=None):
         arrays, static = split_problem(evaluate)
-        return compiled_run(state, arrays, static, lower, upper, generations, options)
+        start = None if start is None else jnp.asarray(start, jnp.int32)
+        return compiled_run(state, arrays, static, lower, upper, generations, options, start)
 
     @compiler.jit(static_argnames=("static", "generations"))
-    def compiled_run(state, arrays, static, lower, upper, generations: int, options):
+    def compiled_run(state, arrays, static, lower, upper, generations: int, options, start):
         evaluate = join_problem(arrays, static)
         lower, upper = as_bounds(lower, upper)
 
-        def one_generation(state, _):
+        def one_generation(state, generation):
+            if generation is not None:  # unbatched under a vmap over states (make_run's docstring)
+                state = state._replace(generation=generation)
             key, step_key = jax.random.split(state.key)
             state = step(state._replace(key=key), step_key, evaluate, lower, upper, options)
             state = state._replace(generation=state.generation + 1)
             return state, history_record(state.archive, state.cv, state.reference_point)
 
-        return jax.lax.scan(one_generation, state, None, length=generations)
+        generations_done = None if start is None else start + jnp.arange(generations, dtype=jnp.int32)
+        return jax.lax.scan(one_generation, state, generations_done, length=generations)
 
     return run
 

@@ -779,5 +779,5 @@ def _steady_state_scan(state: MOEADState, draws, parent_a, parent_b, visits, fir
     return (x, f, cv, ideal), made, met
 
 
-run = make_run(step)  # run(state, evaluate, lower, upper, generations, options)
+run = make_run(step)  # run(state, evaluate, lower, upper, generations, options, start=None)
 

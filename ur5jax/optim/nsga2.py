@@ -270,4 +270,4 @@ def step(state: NSGA2State, key: Array, evaluate: Evaluate, lower: Array, upper:
                           rank=rank[survivors], crowding=crowding[survivors], archive=archive)
 
 
-run = make_run(step)  # run(state, evaluate, lower, upper, generations, options)
+run = make_run(step)  # run(state, evaluate, lower, upper, generations, options, start=None)

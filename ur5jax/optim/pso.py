@@ -161,4 +161,4 @@ def step(state: PSOState, key: Array, evaluate: Evaluate, lower: Array, upper: A
         archive=archive)
 
 
-run = make_run(step)  # run(state, evaluate, lower, upper, generations, options)
+run = make_run(step)  # run(state, evaluate, lower, upper, generations, options, start=None)
