@@ -409,6 +409,9 @@ def test_generation_given_apart_keeps_the_phase_switch_a_branch_under_vmap():
 
     later = chunk(4)(chunk(0)(states))                                            # 4 + 4 generations
     np.testing.assert_array_equal(np.asarray(later.x), np.asarray(given.x))
+    one = jax.tree_util.tree_map(lambda a: a[0], states)
+    with pytest.raises(ValueError, match="start must equal the state's generation count 0, got 3"):
+        uo.run(one, zdt1, LOWER, UPPER, generations=2, options=options, start=3)
 
 def test_optimize_result_packaging():
     result = uo.optimize(zdt1, LOWER, UPPER, algorithm="moead", population=16, generations=10,

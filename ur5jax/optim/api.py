@@ -118,7 +118,15 @@ def run(state, evaluate: Evaluate, lower, upper, *, generations: int, options=No
     Returns:
       (state, history): history maps "hypervolume", "feasible_fraction",
       "archive_size", "min_cv" to (k,) arrays, one entry per generation.
+
+    Raises:
+      ValueError: `start` differs from state.generation (checked where both are
+        concrete, i.e. outside jit and vmap).
     """
+    concrete = not any(isinstance(v, jax.core.Tracer) for v in (start, state.generation))
+    if start is not None and concrete and np.any(np.asarray(start) != np.asarray(state.generation)):
+        raise ValueError(f"start must equal the state's generation count {np.asarray(state.generation).tolist()}, "
+                         f"got {np.asarray(start).tolist()}")
     name = algorithm_of(state)
     options = _step_options(make_options(name, options, **overrides))
     return ALGORITHMS[name].module.run(state, evaluate, lower, upper, generations, options, start)
