@@ -381,37 +381,34 @@ def test_vmap_over_seeds_equals_separate_runs():
 def test_generation_given_apart_keeps_the_phase_switch_a_branch_under_vmap():
     """With `start`, the steps of a vmapped run see one generation number, so MOEA/D's
     switch to the steady-state update is a `cond` that runs one side (without it, vmap
-    turns it into a select of both); the runs are the same either way (to rounding) and
-    equal to separate runs, and chunks with their own start add up to one run."""
+    turns it into a select of both); chunks with their own start give the separate runs
+    (to rounding: the branch compiles apart from the select), and a start that is not
+    the state's generation is refused."""
     keys = jax.random.split(jax.random.PRNGKey(0), 3)
     options = uo.make_options("moead", steady_state_from=4)
     states = jax.vmap(lambda k: moead.init(k, zdt1, LOWER, UPPER, 16, options))(keys)
 
-    def advance(start):
-        return jax.vmap(lambda s: uo.run(s, zdt1, LOWER, UPPER, generations=8, options=options, start=start))
+    def chunk(start):
+        return jax.vmap(lambda s: uo.run(s, zdt1, LOWER, UPPER, generations=4, options=options, start=start))
 
-    def branches(jaxpr):
-        return str(jaxpr).count("cond[")
+    def branches(start):
+        return str(jax.make_jaxpr(chunk(start))(states)).count("cond[")
 
-    assert branches(jax.make_jaxpr(advance(0))(states)) > branches(jax.make_jaxpr(advance(None))(states))
-    given, history = advance(0)(states)
-    read, _ = advance(None)(states)
-    assert history["hypervolume"].shape == (3, 8)
+    assert branches(jnp.int32(0)) > branches(None)
+    first, _ = chunk(jnp.int32(0))(states)
+    given, history = chunk(jnp.int32(4))(first)                                  # generations 4-7: the switch
+    assert history["hypervolume"].shape == (3, 4)
     np.testing.assert_array_equal(np.asarray(given.generation), [8, 8, 8])
-    for field in ("x", "f", "ideal"):  # equal up to rounding: the branch is compiled apart from the select
-        np.testing.assert_allclose(np.asarray(getattr(given, field)), np.asarray(getattr(read, field)), rtol=1e-6)
     for i in (0, 2):
         single, _ = uo.run(jax.tree_util.tree_map(lambda a: a[i], states), zdt1, LOWER, UPPER, generations=8,
                            options=options)
-        np.testing.assert_allclose(np.asarray(given.f[i]), np.asarray(single.f), rtol=1e-6)
-    def chunk(start):
-        return jax.vmap(lambda s: uo.run(s, zdt1, LOWER, UPPER, generations=4, options=options, start=start)[0])
-
-    later = chunk(4)(chunk(0)(states))                                            # 4 + 4 generations
-    np.testing.assert_array_equal(np.asarray(later.x), np.asarray(given.x))
+        for field in ("x", "f", "ideal"):
+            np.testing.assert_allclose(np.asarray(getattr(given, field)[i]), np.asarray(getattr(single, field)),
+                                       rtol=1e-6)
     one = jax.tree_util.tree_map(lambda a: a[0], states)
     with pytest.raises(ValueError, match="start must equal the state's generation count 0, got 3"):
         uo.run(one, zdt1, LOWER, UPPER, generations=2, options=options, start=3)
+
 
 def test_optimize_result_packaging():
     result = uo.optimize(zdt1, LOWER, UPPER, algorithm="moead", population=16, generations=10,

@@ -11,11 +11,15 @@ import sys
 import time
 from pathlib import Path
 
+import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
+import ur5jax
 from ur5jax import config as config_lib
-from ur5jax import compiler, results, sweep
+from ur5jax import compiler, methods, optim, problem, results, sweep
+from ur5jax.refine import HybridConfig
 
 TINY = ["--population", "6", "--generations", "6", "--chunk", "2", "--n_waypoints", "2",
         "--problem.samples_per_segment", "2", "--planner_trees", "4", "--init_duration", "6"]
@@ -195,6 +199,27 @@ def test_a_second_sweep_in_the_process_traces_no_group_again(tiny_sweep, tmp_pat
     assert traced == []
     again, first = fronts(out), fronts(tiny_sweep)
     assert again.keys() == first.keys() and all(np.array_equal(again[k], first[k]) for k in first)
+
+
+@pytest.mark.parametrize("method", ["direct", "hybrid"])
+def test_chunk_programs_keep_the_phase_switch_a_branch_over_seeds(method):
+    """The sweep's chunk program (vmapped over seeds) hands MOEA/D the generation apart
+    (`optim.run(start=...)`, through `methods.run_chunk` and hybrid's loop), so that
+    `steady_state_from` adds a branch to it rather than a select of both updates."""
+    robot = ur5jax.load_robot(dtype=jnp.float32)
+    prepared = methods.prepare(robot, ur5jax.load_scene(robot, "thesis"), method, n_waypoints=2,
+                               problem_config=problem.ProblemConfig(samples_per_segment=2))
+    lower, upper = prepared.encoding.lower, prepared.encoding.upper
+    hybrid = HybridConfig(refine_every=2, refine_steps=1, extreme_steps=1)
+
+    def branches(options):
+        states = jax.eval_shape(jax.vmap(lambda key: optim.init(key, prepared.evaluate, lower, upper, algorithm="moead",
+                                                                population=6, options=options)),
+                                jax.random.split(jax.random.PRNGKey(0), 2))             # traced, not run
+        chunk = sweep._chunk_program(method, 2, hybrid, ())
+        return str(jax.make_jaxpr(chunk)(states, jnp.int32(0), prepared.evaluate, lower, upper, options)).count("cond[")
+
+    assert branches(optim.make_options("moead", steady_state_from=1)) > branches(optim.make_options("moead"))
 
 
 def test_rerun_of_a_finished_sweep_keeps_results_and_other_config_is_refused(tiny_sweep, capsys):

@@ -186,8 +186,8 @@ def run_chunk(name: str, state, start, evaluate, lower, upper, *, generations: i
               hybrid: HybridConfig):
     """Advance `state` by `generations` generations: `ur5jax.refine.run` for method `name`
     "hybrid" (`start`: the generations done, which fixes where its refinement passes
-    fall), else `optim.run` (`start` keeps its branches on the generation branches
-    under the sweep's vmap over seeds)."""
+    fall), else `optim.run`; either way `start` keeps MOEA/D's branches on the
+    generation real branches under the sweep's vmap over seeds (`optim.run`)."""
     if name == "hybrid":
         return run_hybrid(state, start, evaluate, lower, upper, generations=generations, options=options,
                           config=hybrid)

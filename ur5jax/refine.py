@@ -71,7 +71,7 @@ from jax import Array
 
 from ur5jax import compiler, optim
 from ur5jax.optim import cdp, moead
-from ur5jax.optim.common import Evaluate, as_bounds, evaluate_population, join_problem, split_problem
+from ur5jax.optim.common import Evaluate, as_bounds, check_start, evaluate_population, join_problem, split_problem
 
 CONSTRAINT_TREATMENTS = ("augmented_lagrangian", "penalty")
 UTOPIA_MARGIN = 0.1  # z** = z* - UTOPIA_MARGIN * scale (Miettinen 1999, section 3.4)
@@ -491,7 +491,8 @@ def run(state: moead.MOEADState, start, evaluate: Evaluate, lower, upper, *, gen
     `start` is the number of generations the state has done, passed apart from
     state.generation so that under a vmap over runs (the sweep's seeds) it stays one
     number and a pass is a real branch, not a select that would run it every
-    generation.  k1 + k2 generations in two calls equal k1 + k2 in one.  The problem is
+    generation; MOEA/D's steps see it too (`optim.run`'s `start`), so it must equal
+    state.generation.  k1 + k2 generations in two calls equal k1 + k2 in one.  The problem is
     split into traced arrays and a static rest (`optim.common.split_problem`), so
     evaluators of equal-shape scenes share one compiled loop.
 
@@ -499,8 +500,10 @@ def run(state: moead.MOEADState, start, evaluate: Evaluate, lower, upper, *, gen
       (state, history) as `optim.run`.
 
     Raises:
-      ValueError: config.extreme_step_size does not hold one rate per objective.
+      ValueError: config.extreme_step_size does not hold one rate per objective, or
+        start differs from state.generation (where both are concrete).
     """
+    check_start(start, state.generation)
     objectives = state.f.shape[-1]
     if len(config.extreme_step_size) != objectives:
         raise ValueError(f"extreme_step_size needs one value per objective ({objectives}), "

@@ -23,7 +23,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ur5jax.optim import moead, nsga2, pso
-from ur5jax.optim.common import Evaluate
+from ur5jax.optim.common import Evaluate, check_start
 
 
 class _Algorithm(NamedTuple):
@@ -113,7 +113,7 @@ def run(state, evaluate: Evaluate, lower, upper, *, generations: int, options=No
       start: None, or state.generation given apart (an int32 scalar), so that under a
         vmap over states it stays one number and a step's branch on the generation
         (MOEA/D's `steady_state_from`) is a branch, not a select of both sides
-        (`common.make_run`); the result is the same.
+        (`common.make_run`); the result is that of None up to rounding.
 
     Returns:
       (state, history): history maps "hypervolume", "feasible_fraction",
@@ -123,10 +123,7 @@ def run(state, evaluate: Evaluate, lower, upper, *, generations: int, options=No
       ValueError: `start` differs from state.generation (checked where both are
         concrete, i.e. outside jit and vmap).
     """
-    concrete = not any(isinstance(v, jax.core.Tracer) for v in (start, state.generation))
-    if start is not None and concrete and np.any(np.asarray(start) != np.asarray(state.generation)):
-        raise ValueError(f"start must equal the state's generation count {np.asarray(state.generation).tolist()}, "
-                         f"got {np.asarray(start).tolist()}")
+    check_start(start, state.generation)
     name = algorithm_of(state)
     options = _step_options(make_options(name, options, **overrides))
     return ALGORITHMS[name].module.run(state, evaluate, lower, upper, generations, options, start)

@@ -188,6 +188,15 @@ def history_record(archive: Archive, cv: Array, reference_point: Array) -> dict[
     }
 
 
+def check_start(start, generation) -> None:
+    """Raise ValueError where `start` (given apart, `make_run`) and the state's
+    generation count are both concrete (outside jit and vmap) and differ."""
+    concrete = not any(isinstance(v, jax.core.Tracer) for v in (start, generation))
+    if start is not None and concrete and np.any(np.asarray(start) != np.asarray(generation)):
+        raise ValueError(f"start must equal the state's generation count {np.asarray(generation).tolist()}, "
+                         f"got {np.asarray(start).tolist()}")
+
+
 def make_run(step: Callable[..., Any]) -> Callable[..., tuple[Any, dict[str, Array]]]:
     """Compile `generations` calls of `step` into one `lax.scan`.
 
@@ -202,8 +211,9 @@ def make_run(step: Callable[..., Any]) -> Callable[..., tuple[Any, dict[str, Arr
     from state.generation: each step then sees the generation as start + i, which under
     a vmap over runs (the sweep's seeds, all at the same generation) stays one number,
     so that a `lax.cond` on it (MOEA/D's `steady_state_from`) is a branch and not a
-    select that computes both sides every generation.  It must equal state.generation;
-    the result is the same as with None.
+    select that computes both sides every generation.  It must equal state.generation
+    (`check_start`); the result is then that of None up to rounding (the branch
+    compiles apart from the select).
     """
 
     def run(state, evaluate: Evaluate, lower, upper, generations: int, options, start=None):
@@ -218,7 +228,7 @@ def make_run(step: Callable[..., Any]) -> Callable[..., tuple[Any, dict[str, Arr
 
         def one_generation(state, generation):
             if generation is not None:  # unbatched under a vmap over states (make_run's docstring)
-                state = state._replace(generation=generation)
+                state = state._replace(generation=generation.astype(state.generation.dtype))
             key, step_key = jax.random.split(state.key)
             state = step(state._replace(key=key), step_key, evaluate, lower, upper, options)
             state = state._replace(generation=state.generation + 1)

@@ -128,6 +128,8 @@ class MOEADOptions:
         update alone causes on MW1 and MW2, whose outcome is set in the first
         generations. Not a default: on the robot at the thesis size (direct,
         seeds 0-1) it gave hypervolume 2513 / 2206 against CDP's 2866-3112.
+        Under a vmap over states (the sweep's seeds) pass `optim.run(start=...)`,
+        or the switch becomes a select that runs both updates every generation.
       steady_state_nr: nr after steady_state_from; None = nr.
       delta: probability of mating within the neighbourhood.
       nr: at most this many replacements per child.
