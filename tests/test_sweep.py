@@ -202,12 +202,11 @@ def test_a_second_sweep_in_the_process_traces_no_group_again(tiny_sweep, tmp_pat
 
 
 @pytest.mark.parametrize("method", ["direct", "hybrid"])
-def test_chunk_programs_keep_the_phase_switch_a_branch_over_seeds(method):
+def test_chunk_programs_keep_the_phase_switch_a_branch_over_seeds(method, robot32):
     """The sweep's chunk program (vmapped over seeds) hands MOEA/D the generation apart
     (`optim.run(start=...)`, through `methods.run_chunk` and hybrid's loop), so that
     `steady_state_from` adds a branch to it rather than a select of both updates."""
-    robot = ur5jax.load_robot(dtype=jnp.float32)
-    prepared = methods.prepare(robot, ur5jax.load_scene(robot, "thesis"), method, n_waypoints=2,
+    prepared = methods.prepare(robot32, ur5jax.load_scene(robot32, "thesis"), method, n_waypoints=2,
                                problem_config=problem.ProblemConfig(samples_per_segment=2))
     lower, upper = prepared.encoding.lower, prepared.encoding.upper
     hybrid = HybridConfig(refine_every=2, refine_steps=1, extreme_steps=1)
