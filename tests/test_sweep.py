@@ -201,22 +201,30 @@ def test_a_second_sweep_in_the_process_traces_no_group_again(tiny_sweep, tmp_pat
     assert again.keys() == first.keys() and all(np.array_equal(again[k], first[k]) for k in first)
 
 
+def toy_problem(x):
+    """Two objectives and one constraint on x (..., n): a differentiable stand-in for the
+    arm's evaluator where only the program's structure is looked at."""
+    f = jnp.stack([jnp.sum(x**2, -1), jnp.sum((x - 1.0) ** 2, -1)], -1)
+    return f, jnp.maximum(0.0, 0.5 - jnp.sum(x, -1))
+
+
 @pytest.mark.parametrize("method", ["direct", "hybrid"])
-def test_chunk_programs_keep_the_phase_switch_a_branch_over_seeds(method, robot32):
+def test_chunk_programs_keep_the_phase_switch_a_branch_over_seeds(method):
     """The sweep's chunk program (vmapped over seeds) hands MOEA/D the generation apart
     (`optim.run(start=...)`, through `methods.run_chunk` and hybrid's loop), so that
-    `steady_state_from` adds a branch to it rather than a select of both updates."""
-    prepared = methods.prepare(robot32, ur5jax.load_scene(robot32, "thesis"), method, n_waypoints=2,
-                               problem_config=problem.ProblemConfig(samples_per_segment=2))
-    lower, upper = prepared.encoding.lower, prepared.encoding.upper
+    `steady_state_from` adds a branch to it rather than a select of both updates.  The
+    evaluator is an argument of the program and takes no part in its branches, so a toy
+    one stands in for the arm's (tracing the arm's gradient passes took 13 s)."""
+    evaluate = jax.tree_util.Partial(toy_problem)          # a pytree, as the sweep's evaluators are
+    lower, upper = jnp.zeros(3), jnp.ones(3)
     hybrid = HybridConfig(refine_every=2, refine_steps=1, extreme_steps=1)
 
     def branches(options):
-        states = jax.eval_shape(jax.vmap(lambda key: optim.init(key, prepared.evaluate, lower, upper, algorithm="moead",
+        states = jax.eval_shape(jax.vmap(lambda key: optim.init(key, evaluate, lower, upper, algorithm="moead",
                                                                 population=6, options=options)),
                                 jax.random.split(jax.random.PRNGKey(0), 2))             # traced, not run
         chunk = sweep._chunk_program(method, 2, hybrid, ())
-        return str(jax.make_jaxpr(chunk)(states, jnp.int32(0), prepared.evaluate, lower, upper, options)).count("cond[")
+        return str(jax.make_jaxpr(chunk)(states, jnp.int32(0), evaluate, lower, upper, options)).count("cond[")
 
     assert branches(optim.make_options("moead", steady_state_from=1)) > branches(optim.make_options("moead"))
 
