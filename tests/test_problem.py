@@ -176,6 +176,8 @@ GRADIENT_AT_O0 = textwrap.dedent("""
 """)
 
 
+@pytest.mark.slow  # 13 s in a process of its own; the default run has the cause through
+# test_peak_is_the_max_differentiated_through_the_first_maximum and this gradient at XLA's level (test_differentiable)
 def test_gradient_is_finite_at_the_cpu_backends_lowest_optimisation_level():
     """The wiggly path of test_differentiable with XLA's CPU code at LLVM level 0: with
     jnp.max in place of problem.peak every entry of this gradient was NaN (0 / 0 in

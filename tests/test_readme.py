@@ -69,11 +69,14 @@ def test_refine_snippet_makes_both_paths_feasible():
     start in collision and `ur5jax.refine` brings both back feasible, as the text says."""
     (snippet,) = [text for heading, text in code_blocks("python") if heading == "The hybrid method"]
     code = snippet + (
-        "\nprint(float(jnp.min(method.evaluate(x)[1])), float(jnp.max(out.cv)), bool(jnp.all(out.improved)))\n")
+        "\nf, cv = method.evaluate(out.x)"   # the kept points again: their f and cv are what came back
+        "\nprint(float(jnp.min(method.evaluate(x)[1])), float(jnp.max(out.cv)), bool(jnp.all(out.improved)),"
+        " float(jnp.max(cv)), float(jnp.max(jnp.abs(f / out.f - 1))))\n")
     done = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=600)
     assert done.returncode == 0, done.stderr[-2000:]
-    before, after, improved = done.stdout.strip().splitlines()[-1].split()
+    before, after, improved, again, f_error = done.stdout.strip().splitlines()[-1].split()
     assert float(before) > 0 and float(after) == 0.0 and improved == "True"
+    assert float(again) == 0.0 and float(f_error) < 1e-5
 
 
 def _sweep_examples() -> list[list[str]]:

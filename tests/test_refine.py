@@ -359,7 +359,9 @@ def straight_lines(method):
     return jnp.stack([methods.seed_vector(method, "straight", 4.0), methods.seed_vector(method, "straight", 6.0)])
 
 
-@pytest.mark.parametrize("constraint", ["augmented_lagrangian", pytest.param("penalty", marks=pytest.mark.slow)])
+@pytest.mark.slow  # 22 s; the default run refines the same colliding straight lines to feasible ones, their
+# kept points re-evaluated, through README's snippet (tests/test_readme.py, float32)
+@pytest.mark.parametrize("constraint", ["augmented_lagrangian", "penalty"])
 def test_refine_reduces_the_violation_of_a_colliding_path(robot64, constraint):
     """The thesis scene's straight line passes through an obstacle."""
     method = arm_method(robot64)

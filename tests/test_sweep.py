@@ -511,6 +511,8 @@ def test_pad_scenes_gives_every_scene_the_largest_sphere_count(tmp_path):
     assert shapes == {"false": {"thesis": 5, "random1": 12}, "true": {"thesis": 12, "random1": 12}}
 
 
+@pytest.mark.slow  # 30 s; the default run shards seeds over host devices, 2 in each of two processes,
+# through test_two_processes_share_the_seeds, against the same single-device run
 def test_seeds_shard_over_four_host_devices(tiny_sweep, tmp_path):
     """XLA_FLAGS gives 4 CPU devices: 4 seeds run one per device, and seed 0 matches the
     single-device run of the same configuration."""
