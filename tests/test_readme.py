@@ -76,7 +76,7 @@ def test_refine_snippet_makes_both_paths_feasible():
     assert done.returncode == 0, done.stderr[-2000:]
     before, after, improved, again, f_error = done.stdout.strip().splitlines()[-1].split()
     assert float(before) > 0 and float(after) == 0.0 and improved == "True"
-    assert float(again) == 0.0 and float(f_error) < 1e-5
+    assert float(again) < 1e-6 and float(f_error) < 1e-5    # to float32 rounding: another program evaluates
 
 
 def _sweep_examples() -> list[list[str]]:
