@@ -17,6 +17,7 @@ import numpy as np
 import pytest
 
 import ur5jax
+from tests.test_refine import LOWER, UPPER, toy
 from ur5jax import config as config_lib
 from ur5jax import compiler, methods, optim, problem, results, sweep
 from ur5jax.refine import HybridConfig
@@ -201,22 +202,15 @@ def test_a_second_sweep_in_the_process_traces_no_group_again(tiny_sweep, tmp_pat
     assert again.keys() == first.keys() and all(np.array_equal(again[k], first[k]) for k in first)
 
 
-def toy_problem(x):
-    """Two objectives and one constraint on x (..., n): a differentiable stand-in for the
-    arm's evaluator where only the program's structure is looked at."""
-    f = jnp.stack([jnp.sum(x**2, -1), jnp.sum((x - 1.0) ** 2, -1)], -1)
-    return f, jnp.maximum(0.0, 0.5 - jnp.sum(x, -1))
-
-
 @pytest.mark.parametrize("method", ["direct", "hybrid"])
 def test_chunk_programs_keep_the_phase_switch_a_branch_over_seeds(method):
     """The sweep's chunk program (vmapped over seeds) hands MOEA/D the generation apart
     (`optim.run(start=...)`, through `methods.run_chunk` and hybrid's loop), so that
     `steady_state_from` adds a branch to it rather than a select of both updates.  The
     evaluator is an argument of the program and takes no part in its branches, so a toy
-    one stands in for the arm's (tracing the arm's gradient passes took 13 s)."""
-    evaluate = jax.tree_util.Partial(toy_problem)          # a pytree, as the sweep's evaluators are
-    lower, upper = jnp.zeros(3), jnp.ones(3)
+    one stands in for the arm's (tracing the arm's gradient passes took 13 s): tests/test_refine.py's."""
+    evaluate = jax.tree_util.Partial(toy)                  # a pytree, as the sweep's evaluators are
+    lower, upper = jnp.asarray(LOWER), jnp.asarray(UPPER)
     hybrid = HybridConfig(refine_every=2, refine_steps=1, extreme_steps=1)
 
     def branches(options):
