@@ -19,7 +19,7 @@ import jax
 import jax.numpy as jnp
 from jax import Array
 
-from ur5jax import compiler
+from ur5jax import compiler, sorting
 from ur5jax.optim.cdp import dominates
 
 
@@ -112,7 +112,7 @@ def dominance_sweep_2d(f: Array, held: Array) -> tuple[Array, Array, Array]:
     big = jnp.asarray(jnp.inf, f.dtype)
     f1 = jnp.where(held, f[:, 0], big)
     f2 = jnp.where(held, f[:, 1], big)
-    order = jnp.lexsort((jnp.arange(size), f2, f1))                          # by f1, f2, index
+    order = sorting.lexsort((jnp.arange(size), f2, f1))                      # by f1, f2, index
     s1, s2 = f1[order], f2[order]
     first = jnp.concatenate([jnp.ones(1, bool), (s1[1:] != s1[:-1]) | (s2[1:] != s2[:-1])])
     block_start = jax.lax.cummax(jnp.where(first, jnp.arange(size), 0))
@@ -231,7 +231,7 @@ def prune_by_crowding_2d(f: Array, keep: Array, capacity: int) -> Array:
         after_following = jnp.where(following < n, following[jnp.minimum(following, n - 1)], n)
         grown = jnp.minimum(jnp.where(previous >= 0, between(before_previous, following), big),
                             jnp.where(following < n, between(previous, after_following), big))
-        rank_order = jnp.lexsort((index, value))                               # by (crowding, index)
+        rank_order = sorting.lexsort((index, value))                           # by (crowding, index)
         rank = jnp.zeros(n, jnp.int32).at[rank_order].set(jnp.arange(n, dtype=jnp.int32))
         ranked_value = value[rank_order]
         ranked_grown = grown[rank_order]

@@ -58,7 +58,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax import Array
 
-from ur5jax import compiler
+from ur5jax import compiler, sorting
 from ur5jax.optim.archive import Archive, archive_init, archive_update, dominance_sweep_2d, dominated_pairwise
 from ur5jax.optim.cdp import (
     cdp_better, epsilon_level, initial_epsilon, state_epsilon)
@@ -527,11 +527,11 @@ def visiting_order(u_visit: Array, from_neighbours: Array, neighbours: Array) ->
     nearby = jnp.take_along_axis(neighbours, jnp.argsort(u_visit[:, :size], axis=1), axis=1)
     nearby = jnp.pad(nearby, ((0, 0), (0, width - size)))                     # (P, K)
     if width == population:                       # a uniformly random permutation of everyone
-        anywhere = jnp.argsort(u_visit, axis=1).astype(jnp.int32)
+        anywhere = sorting.argsort(u_visit, axis=1).astype(jnp.int32)
         fresh = jnp.ones(anywhere.shape, bool)
     else:                                         # K draws; later copies of a draw are skipped
         anywhere = random_index(u_visit, population)
-        order = jnp.argsort(anywhere, axis=1, stable=True)                     # copies adjacent
+        order = sorting.argsort(anywhere, axis=1)                              # copies adjacent
         ordered = jnp.take_along_axis(anywhere, order, axis=1)
         copy = jnp.concatenate([jnp.zeros((population, 1), bool),
                                 ordered[:, 1:] == ordered[:, :-1]], axis=1)

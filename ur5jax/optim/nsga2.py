@@ -32,7 +32,7 @@ import jax
 import jax.numpy as jnp
 from jax import Array
 
-from ur5jax import compiler
+from ur5jax import compiler, sorting
 from ur5jax.optim.archive import Archive, archive_init, archive_update
 from ur5jax.optim.cdp import (
     constrained_domination_matrix, epsilon_level, initial_epsilon, state_epsilon)
@@ -199,7 +199,7 @@ def _unique_first(candidates: Array, x: Array, count: int) -> Array:
     compares the rows themselves.
     """
     rows = jnp.concatenate([x, candidates])                                    # (P + K, n)
-    order = jnp.lexsort((jnp.arange(rows.shape[0]), _row_key(rows)))           # (P + K,)
+    order = sorting.lexsort((jnp.arange(rows.shape[0]), _row_key(rows)))       # (P + K,)
     ordered = rows[order]
     copy_of_previous = jnp.concatenate(
         [jnp.zeros((1,), bool), jnp.all(ordered[1:] == ordered[:-1], axis=1)])
