@@ -6,8 +6,9 @@ MOEA/D's visiting order sorts P rows of P uniforms every generation (27 % of a M
 run on ZDT1 at P = 100).  Up to `PAIRWISE_LIMIT` values the order is computed instead
 from all n^2 comparisons, which vectorise: each value's rank is the number of values
 that go before it (an earlier key decides, ties go to the lower index, as in a stable
-sort), and the order is the inverse permutation of the ranks.  For 200 values that is
-about 3x faster than the sort; they break even near 500 (`python -m benchmarks.sorting`).
+sort), and the order is the inverse permutation of the ranks.  `python -m
+benchmarks.sorting` on that CPU: one order of 200 values 1.3-2.3x faster than the sort,
+of 600 values 1.1x, 100 rows of 100 values 6x (the machine's speed moves each run).
 
 It serves the sorts that run many times a generation: MOEA/D's visiting order (P sorts),
 the archive's pruning rounds (a sort a round) and its dominance sweep (also twice in
