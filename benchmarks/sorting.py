@@ -5,9 +5,10 @@
 First table: one stable order of n values by (float value, index), the key pair of the
 archive's orders, as `jnp.lexsort` and as `sorting.lexsort` with the pairwise order forced,
 each timed in a jitted loop of 200 orders (compile time apart); and 100 rows of 100 values
-ordered by value alone (MOEA/D's visiting order at P = 100).  Second table: MOEA/D and NSGA-II on ZDT1 (P = 100, float32, seed 0), median of
-5 warm runs, with every order of the optimisers by XLA's sort (`PAIRWISE_LIMIT = 0`, the
-baseline) and with ur5jax's, in one process; the fronts are compared bit for bit.
+ordered by value alone (MOEA/D's visiting order at P = 100).  Second table: MOEA/D and
+NSGA-II on ZDT1 (P = 100, float32), median of 5 warm runs, with every order of the
+optimisers by XLA's sort (`PAIRWISE_LIMIT = 0`, the baseline) and with ur5jax's, in one
+process; seed 0's fronts are compared bit for bit.
 """
 from __future__ import annotations
 
