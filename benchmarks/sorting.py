@@ -75,6 +75,7 @@ def optimiser_rows(generations: int, seeds=5):
     rows = []
     for algorithm in ("moead", "nsga2"):
         fronts, cells = [], []
+
         def one(seed):
             start = time.perf_counter()
             result = optim.optimize(problem.evaluate, problem.lower, problem.upper, algorithm=algorithm,

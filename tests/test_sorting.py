@@ -43,9 +43,12 @@ def test_lexsort_gives_jnp_lexsorts_permutation(n):
     @jax.jit
     def both(cases):
         return ([sorting.lexsort(keys) for keys in cases], [jnp.lexsort(keys) for keys in cases],
-                sorting.argsort(floats), jnp.argsort(floats, stable=True))
+                sorting.argsort(floats), jnp.argsort(floats, stable=True), sorting.ranks_and_order(cases[-1]))
 
-    got, want, got_argsort, want_argsort = both(cases)
+    got, want, got_argsort, want_argsort, (rank, order) = both(cases)
+    np.testing.assert_array_equal(np.asarray(order), np.asarray(want[-1]))
+    assert rank.dtype == jnp.int32
+    np.testing.assert_array_equal(np.asarray(rank)[np.asarray(order)], np.arange(n))   # the order's inverse
     for got_order, want_order in zip(got, want):
         assert got_order.dtype == want_order.dtype
         np.testing.assert_array_equal(np.asarray(got_order), np.asarray(want_order))

@@ -66,8 +66,7 @@ def lexsort(keys, axis: int = -1) -> Array:
       axis: the axis sorted along.
     """
     keys = [jnp.asarray(k) for k in keys]
-    length = keys[0].shape[axis] if keys[0].ndim else 1
-    if keys[0].ndim == 0 or length > PAIRWISE_LIMIT:
+    if keys[0].ndim == 0 or keys[0].shape[axis] > PAIRWISE_LIMIT:
         return jnp.lexsort(keys, axis=axis)
     ordered = [jnp.moveaxis(sort_key(k), axis, -1) for k in keys]
     order = _pairwise_order
@@ -81,14 +80,36 @@ def argsort(x: Array, axis: int = -1) -> Array:
     return lexsort((x,), axis=axis)
 
 
-def _pairwise_order(*keys: Array) -> Array:
-    """The stable lexicographic order of keys ((n,) integers each, the last primary):
-    before[i, j] = i goes before j; rank[j] = how many go before j; order[rank] = index."""
+def ranks_and_order(keys) -> tuple[Array, Array]:
+    """(rank, order) of (n,) keys: order = `lexsort(keys)`, rank its inverse, int32
+    (rank[order[k]] = k).  Pairwise, the ranks come first and the order from them; by
+    jnp's sort, the other way round."""
+    keys = [jnp.asarray(k) for k in keys]
     n = keys[0].shape[0]
-    index = jnp.arange(n)                                                   # jnp.lexsort's dtype
+    if n > PAIRWISE_LIMIT:
+        order = jnp.lexsort(keys)
+        return _inverse(order.astype(jnp.int32), jnp.int32), order
+    rank = _pairwise_ranks(*[sort_key(k) for k in keys])
+    return rank, _inverse(rank, jnp.arange(n).dtype)
+
+
+def _pairwise_ranks(*keys: Array) -> Array:
+    """(n,) int32: how many entries go before each in the stable lexicographic order of
+    keys ((n,) integers each, the last primary); before[i, j] = i goes before j."""
+    index = jnp.arange(keys[0].shape[0])
     before = index[:, None] < index[None, :]                                # ties: the lower index first
     for key in keys:                                                        # least significant first
         earlier, later = key[:, None], key[None, :]
         before = (earlier < later) | ((earlier == later) & before)
-    rank = jnp.sum(before, axis=0, dtype=jnp.int32)                         # (n,)
-    return jnp.zeros(n, index.dtype).at[rank].set(index, unique_indices=True)
+    return jnp.sum(before, axis=0, dtype=jnp.int32)
+
+
+def _pairwise_order(*keys: Array) -> Array:
+    """The stable lexicographic order of keys ((n,) integers each), of jnp.lexsort's dtype."""
+    return _inverse(_pairwise_ranks(*keys), jnp.arange(keys[0].shape[0]).dtype)
+
+
+def _inverse(permutation: Array, dtype) -> Array:
+    """The inverse of a permutation of 0 .. n - 1: result[permutation[i]] = i, of dtype."""
+    n = permutation.shape[0]
+    return jnp.zeros(n, dtype).at[permutation].set(jnp.arange(n, dtype=dtype), unique_indices=True)

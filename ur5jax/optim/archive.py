@@ -231,8 +231,7 @@ def prune_by_crowding_2d(f: Array, keep: Array, capacity: int) -> Array:
         after_following = jnp.where(following < n, following[jnp.minimum(following, n - 1)], n)
         grown = jnp.minimum(jnp.where(previous >= 0, between(before_previous, following), big),
                             jnp.where(following < n, between(previous, after_following), big))
-        rank_order = sorting.lexsort((index, value))                           # by (crowding, index)
-        rank = jnp.zeros(n, jnp.int32).at[rank_order].set(jnp.arange(n, dtype=jnp.int32))
+        rank, rank_order = sorting.ranks_and_order((index, value))             # by (crowding, index)
         ranked_value = value[rank_order]
         ranked_grown = grown[rank_order]
         lowest_grown_before = jnp.concatenate([jnp.full((1,), big), jax.lax.cummin(ranked_grown)[:-1]])
