@@ -28,6 +28,21 @@ os.environ["JAX_COMPILATION_CACHE_DIR"] = COMPILATION_CACHE
 os.environ["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"] = "0"  # default 1 s: most test programs compile faster
 os.environ["JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES"] = "0"
 
+# Compiling is most of the suite's time, and most of compiling is LLVM's optimisation of
+# the code XLA emits.  Unless UR5JAX_TEST_XLA_DEFAULTS is set, the session and the
+# processes it starts compile at --xla_backend_optimization_level=0: the same HLO
+# programs (XLA's own passes and fusions are unchanged), LLVM unoptimised, about 3x
+# faster to compile (MOEA/D's loop on ZDT1: 2.8 s -> 0.8 s on the 2-core CPU) and
+# rounded otherwise in the last bits (MOEA/D's fronts differ from the default level's
+# in float64 too).  The tests marked `xla_defaults` mostly run rather than compile (at
+# level 0 their loops ran 2-4x longer): they take XLA's default level back for ur5jax's
+# entry points (`compiler.extra_options`).  `.ci/run` runs the suite both ways.
+XLA_DEFAULTS = bool(os.environ.get("UR5JAX_TEST_XLA_DEFAULTS"))
+LEVEL_0 = "--xla_backend_optimization_level=0"
+XLA_DEFAULT_LEVEL = 3  # DebugOptions' default (xla/debug_options_flags.cc)
+if not XLA_DEFAULTS and LEVEL_0 not in os.environ.get("XLA_FLAGS", ""):
+    os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {LEVEL_0}".strip()
+
 import jax  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
@@ -36,6 +51,7 @@ import jax.numpy as jnp  # noqa: E402
 import pytest  # noqa: E402
 
 import ur5jax  # noqa: E402
+from ur5jax import compiler  # noqa: E402
 
 
 def pytest_xdist_auto_num_workers(config):
@@ -58,6 +74,28 @@ HEAVIEST_FIRST = ("test_hrrt.py", "test_optim_fronts.py", "test_optim.py", "test
 def pytest_collection_modifyitems(config, items):
     rank = {name: i for i, name in enumerate(HEAVIEST_FIRST)}
     items.sort(key=lambda item: rank.get(item.path.name, len(rank)))   # stable: a file's own order stays
+
+
+def user_environment(env=None) -> dict:
+    """`env` (default os.environ) without this session's level-0 flag: a process that
+    compiles as a user's does."""
+    env = dict(os.environ if env is None else env)
+    flags = " ".join(flag for flag in env.get("XLA_FLAGS", "").split() if flag != LEVEL_0)
+    if flags:
+        env["XLA_FLAGS"] = flags
+    else:
+        env.pop("XLA_FLAGS", None)
+    return env
+
+
+@pytest.fixture(autouse=True)
+def _xla_defaults_where_marked(request):
+    """Tests marked `xla_defaults` compile ur5jax's entry points at XLA's default level."""
+    if XLA_DEFAULTS or request.node.get_closest_marker("xla_defaults") is None:
+        yield
+        return
+    with compiler.extra_options(xla_backend_optimization_level=XLA_DEFAULT_LEVEL):
+        yield
 
 
 def pytest_unconfigure(config):

@@ -107,3 +107,26 @@ def test_host_cpu_names_the_model_and_the_widest_vector_extension():
     assert compiler.host_cpu("processor\t: 0\nflags\t: fpu\n") == {}      # no model name: nothing said
     here = compiler.host_cpu()
     assert here == {} or (set(here) == {"cpu", "isa"} and here["isa"] in ("AVX-512", "AVX2", "AVX", "SSE4.2", "other"))
+
+
+def test_extra_options_apply_within_the_block_and_nest():
+    base = compiler.options()
+    with compiler.extra_options(xla_cpu_enable_fast_math=False, xla_cpu_no_such_option_ur5jax=1) as outer:
+        assert outer == {**base, "xla_cpu_enable_fast_math": False} == compiler.options()
+        with compiler.extra_options(xla_cpu_enable_fast_math=True, xla_backend_optimization_level=1) as inner:
+            assert inner == {**base, "xla_cpu_enable_fast_math": True, "xla_backend_optimization_level": 1}
+        assert compiler.options() == outer
+    assert compiler.options() == base
+
+
+def test_jit_compiles_once_per_set_of_extra_options():
+    fast = compiler.jit(lambda x: _kernel(x, 2))
+    x = jnp.linspace(0.0, 3.0, 24).reshape(4, 6)
+    plain = np.asarray(fast(x))
+    with compiler.extra_options(xla_backend_optimization_level=1):
+        inside = np.asarray(fast(x))
+        fast(x + 1.0)
+        assert fast._cache_size() == 1   # the block's own program, compiled once
+    fast(x + 1.0)
+    assert fast._cache_size() == 1 and len(fast._tops) == 2
+    np.testing.assert_allclose(inside, plain, rtol=1e-12)

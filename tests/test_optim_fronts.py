@@ -36,6 +36,8 @@ import ur5jax.optim as uo
 from ur5jax.metrics import igd
 from ur5jax.optim.problems import PROBLEMS
 
+pytestmark = pytest.mark.xla_defaults  # 25,100 evaluations a run: XLA's default level (tests/conftest.py)
+
 IGD_MAX = 0.01
 POPULATION = 100
 GENERATIONS = 250

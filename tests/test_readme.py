@@ -19,6 +19,7 @@ import numpy as np
 import pytest
 
 from benchmarks import scaling
+from tests.conftest import user_environment
 from tests.test_sweep import ROOT, TINY
 from ur5jax import results, sweep
 
@@ -53,11 +54,12 @@ def commands(module: str) -> list[list[str]]:
 
 
 def test_library_snippet_prints_a_front():
-    """The "Library use" snippet, run as printed in a fresh interpreter (float32, as a
-    user gets it), prints a non-empty front and a positive hypervolume."""
+    """The "Library use" snippet, run as printed in a fresh interpreter (float32 and XLA's
+    default level, as a user gets it), prints a non-empty front and a positive hypervolume."""
     (snippet,) = [text for heading, text in code_blocks("python") if heading == "Library use"]
     code = snippet + "\nprint(len(result.front))\n"
-    done = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=600)
+    done = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=600,
+                          env=user_environment())
     assert done.returncode == 0, done.stderr[-2000:]
     lines = done.stdout.strip().splitlines()
     assert int(lines[-1]) > 0  # front points

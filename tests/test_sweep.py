@@ -30,10 +30,10 @@ SWEEP_SCRIPT = "import sys, ur5jax.sweep as s; sys.exit(s.main(sys.argv[1:]))"
 
 
 def host_devices_env(count: int) -> dict:
-    """count CPU devices, float64 as in this test session (conftest.py), so that runs
-    compare with the in-process ones."""
-    return {**os.environ, "XLA_FLAGS": f"--xla_force_host_platform_device_count={count}", "JAX_PLATFORMS": "cpu",
-            "JAX_ENABLE_X64": "1"}
+    """count CPU devices, float64 and the XLA flags of this test session (conftest.py), so
+    that runs compare with the in-process ones."""
+    flags = f"{os.environ.get('XLA_FLAGS', '')} --xla_force_host_platform_device_count={count}".strip()
+    return {**os.environ, "XLA_FLAGS": flags, "JAX_PLATFORMS": "cpu", "JAX_ENABLE_X64": "1"}
 
 
 def run_main(args, capsys):

@@ -28,8 +28,9 @@ apply are dropped.
 
 from __future__ import annotations
 
+import contextlib
 import functools
-from typing import Any, Callable
+from typing import Any, Callable, Iterator
 
 import jax
 import jax.numpy as jnp
@@ -65,10 +66,39 @@ def _options_for(backend: str) -> tuple[tuple[str, Any], ...]:
     return tuple(accepted(CPU_OPTIONS).items()) if backend == "cpu" else ()
 
 
+# Options `extra_options` adds for the duration of a block, as sorted (name, value) pairs.
+_EXTRA: tuple[tuple[str, Any], ...] = ()
+
+
 def options() -> dict[str, Any]:
     """Compile options for the default backend: CPU_OPTIONS (those XLA knows) on CPU, none
-    elsewhere.  Probed once per process."""
-    return dict(_options_for(jax.default_backend()))
+    elsewhere, probed once per process; inside `extra_options`, those too."""
+    return {**dict(_options_for(jax.default_backend())), **dict(_EXTRA)}
+
+
+@functools.cache
+def _accepted_items(items: tuple[tuple[str, Any], ...]) -> tuple[tuple[str, Any], ...]:
+    return tuple(sorted(accepted(dict(items)).items()))
+
+
+@contextlib.contextmanager
+def extra_options(**candidates: Any) -> Iterator[dict[str, Any]]:
+    """Within the block, ur5jax's entry points (every `jit` below called at the top level)
+    compile with `candidates` on top of `options()`, those this XLA accepts (`accepted`);
+    blocks nest, the inner value of an option winning.  Yields the options in force.
+
+    An XLA option given here overrides the same one in XLA_FLAGS, which covers the whole
+    process (eager operations and plain `jax.jit` included).  tests/conftest.py uses the
+    two together: the test session compiles at XLA_FLAGS' --xla_backend_optimization_level=0,
+    and the tests that mostly run rather than compile take XLA's default level 3 back here.
+    """
+    global _EXTRA
+    previous = _EXTRA
+    _EXTRA = tuple(sorted({**dict(previous), **dict(_accepted_items(tuple(sorted(candidates.items()))))}.items()))
+    try:
+        yield options()
+    finally:
+        _EXTRA = previous
 
 
 class _Jit:
@@ -80,22 +110,26 @@ class _Jit:
     ValueError.  Under an eager vmap or grad the call also goes to the plain jit: correct,
     without the options.  The optioned jit is built at the first top-level call: the
     backend is unknown before, and asking for it at import time would start it before a
-    user can set XLA_FLAGS or call jax.distributed.initialize.  `lower`, `trace` and the
-    other attributes of jax.jit's function are forwarded to the optioned one.  `fun` is
-    the undecorated function (the benchmarks jit it with XLA's defaults for a baseline).
+    user can set XLA_FLAGS or call jax.distributed.initialize.  There is one per set of
+    options in force (`extra_options`), each with its own cache of compiled programs.
+    `lower`, `trace` and the other attributes of jax.jit's function are forwarded to the
+    optioned one.  `fun` is the undecorated function (the benchmarks jit it with XLA's
+    defaults for a baseline).
     """
 
     def __init__(self, fun: Callable, kwargs: dict):
         self.fun = fun
         self._plain = jax.jit(fun, **kwargs)
         self._kwargs = kwargs
-        self._top = None
+        self._tops = {}
         functools.update_wrapper(self, fun)
 
     def _get(self):
-        if self.__dict__.get("_top") is None:
-            self._top = jax.jit(self.fun, compiler_options=options(), **self._kwargs)
-        return self._top
+        tops = self.__dict__["_tops"]
+        top = tops.get(_EXTRA)
+        if top is None:
+            top = tops[_EXTRA] = jax.jit(self.fun, compiler_options=options(), **self._kwargs)
+        return top
 
     def __call__(self, *args, **kwargs):
         leaves = jax.tree_util.tree_leaves((args, kwargs))
@@ -109,7 +143,7 @@ class _Jit:
             return self._plain(*args, **kwargs)
 
     def __getattr__(self, name):
-        if name.startswith("__") or name == "_top":
+        if name.startswith("__") or name == "_tops":
             raise AttributeError(name)
         return getattr(self._get(), name)
 
