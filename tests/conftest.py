@@ -29,7 +29,7 @@ os.environ["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"] = "0"  # default 1 s: m
 os.environ["JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES"] = "0"
 
 # Compiling is most of the suite's time, and most of compiling is LLVM's optimisation of
-# the code XLA emits.  Unless UR5JAX_TEST_XLA_DEFAULTS is set, the session and the
+# the code XLA emits.  Unless UR5JAX_TEST_XLA_DEFAULTS is set (not to 0), the session and the
 # processes it starts compile at --xla_backend_optimization_level=0: the same HLO
 # programs (XLA's own passes and fusions are unchanged), LLVM unoptimised, about 3x
 # faster to compile (MOEA/D's loop on ZDT1: 2.8 s -> 0.8 s on the 2-core CPU) and
@@ -37,7 +37,7 @@ os.environ["JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES"] = "0"
 # in float64 too).  The tests marked `xla_defaults` mostly run rather than compile (at
 # level 0 their loops ran 2-4x longer): they take XLA's default level back for ur5jax's
 # entry points (`compiler.extra_options`).  `.ci/run` runs the suite both ways.
-XLA_DEFAULTS = bool(os.environ.get("UR5JAX_TEST_XLA_DEFAULTS"))
+XLA_DEFAULTS = os.environ.get("UR5JAX_TEST_XLA_DEFAULTS", "").lower() not in ("", "0", "false", "no")
 LEVEL_0 = "--xla_backend_optimization_level=0"
 XLA_DEFAULT_LEVEL = 3  # DebugOptions' default (xla/debug_options_flags.cc)
 if not XLA_DEFAULTS and LEVEL_0 not in os.environ.get("XLA_FLAGS", ""):

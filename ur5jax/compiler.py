@@ -29,6 +29,7 @@ apply are dropped.
 from __future__ import annotations
 
 import contextlib
+import contextvars
 import functools
 from typing import Any, Callable, Iterator
 
@@ -66,14 +67,20 @@ def _options_for(backend: str) -> tuple[tuple[str, Any], ...]:
     return tuple(accepted(CPU_OPTIONS).items()) if backend == "cpu" else ()
 
 
-# Options `extra_options` adds for the duration of a block, as sorted (name, value) pairs.
-_EXTRA: tuple[tuple[str, Any], ...] = ()
+# Options `extra_options` adds for the duration of a block, as sorted (name, value) pairs;
+# a context variable, so a block in one thread leaves the others' compiles alone.
+_EXTRA: contextvars.ContextVar[tuple[tuple[str, Any], ...]] = contextvars.ContextVar("ur5jax_extra_options",
+                                                                                      default=())
+
+
+def _with_extra(extra: tuple[tuple[str, Any], ...]) -> dict[str, Any]:
+    return {**dict(_options_for(jax.default_backend())), **dict(extra)}
 
 
 def options() -> dict[str, Any]:
     """Compile options for the default backend: CPU_OPTIONS (those XLA knows) on CPU, none
     elsewhere, probed once per process; inside `extra_options`, those too."""
-    return {**dict(_options_for(jax.default_backend())), **dict(_EXTRA)}
+    return _with_extra(_EXTRA.get())
 
 
 @functools.cache
@@ -92,13 +99,12 @@ def extra_options(**candidates: Any) -> Iterator[dict[str, Any]]:
     two together: the test session compiles at XLA_FLAGS' --xla_backend_optimization_level=0,
     and the tests that mostly run rather than compile take XLA's default level 3 back here.
     """
-    global _EXTRA
-    previous = _EXTRA
-    _EXTRA = tuple(sorted({**dict(previous), **dict(_accepted_items(tuple(sorted(candidates.items()))))}.items()))
+    added = dict(_accepted_items(tuple(sorted(candidates.items()))))
+    token = _EXTRA.set(tuple(sorted({**dict(_EXTRA.get()), **added}.items())))
     try:
         yield options()
     finally:
-        _EXTRA = previous
+        _EXTRA.reset(token)
 
 
 class _Jit:
@@ -122,13 +128,16 @@ class _Jit:
         self._plain = jax.jit(fun, **kwargs)
         self._kwargs = kwargs
         self._tops = {}
-        functools.update_wrapper(self, fun)
+        functools.update_wrapper(self, fun, updated=())  # not fun's __dict__: a wrapped _Jit's caches stay its own
 
     def _get(self):
-        tops = self.__dict__["_tops"]
-        top = tops.get(_EXTRA)
+        tops = self.__dict__.get("_tops")
+        if tops is None:  # an instance not made by __init__ (copy, unpickling)
+            raise AttributeError("_tops")
+        extra = _EXTRA.get()
+        top = tops.get(extra)
         if top is None:
-            top = tops[_EXTRA] = jax.jit(self.fun, compiler_options=options(), **self._kwargs)
+            top = tops[extra] = jax.jit(self.fun, compiler_options=_with_extra(extra), **self._kwargs)
         return top
 
     def __call__(self, *args, **kwargs):
