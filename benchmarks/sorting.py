@@ -39,16 +39,14 @@ def _looped(order):
 
 @contextlib.contextmanager
 def pairwise_limit(limit: int):
-    """sorting.PAIRWISE_LIMIT = limit for the programs traced inside, on this backend too
-    (ur5jax orders by comparisons on CPU only, `sorting.pairwise`); jax's caches are
-    cleared on entry, as the limit is read when a program is traced."""
-    saved = sorting.PAIRWISE_LIMIT, sorting.PAIRWISE_BACKENDS
-    sorting.PAIRWISE_LIMIT, sorting.PAIRWISE_BACKENDS = limit, (jax.default_backend(),)
+    """sorting.PAIRWISE_LIMIT = limit for the programs traced inside (jax's caches are
+    cleared on entry, as the limit is read when a program is traced)."""
+    saved, sorting.PAIRWISE_LIMIT = sorting.PAIRWISE_LIMIT, limit
     jax.clear_caches()
     try:
         yield
     finally:
-        sorting.PAIRWISE_LIMIT, sorting.PAIRWISE_BACKENDS = saved
+        sorting.PAIRWISE_LIMIT = saved
 
 
 def _keys(with_index: bool):

@@ -2,7 +2,6 @@
 and infinities included, for every dtype and axis the optimisers sort."""
 
 import jax
-import jax.extend
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -71,25 +70,3 @@ def test_lexsort_along_any_axis_of_a_batch():
 
     for got, want in zip(*both(x, y)):
         np.testing.assert_array_equal(np.asarray(got), np.asarray(want))
-
-
-def test_orders_by_comparisons_only_on_the_pairwise_backends(monkeypatch):
-    """On CPU an order of up to PAIRWISE_LIMIT values has no sort in its program; on a
-    backend outside PAIRWISE_BACKENDS (a GPU) it is jnp's sort, the same permutation."""
-    x = jnp.asarray(np.random.default_rng(3).normal(size=(5, 50)))
-
-    def primitives(jaxpr):
-        for eqn in jaxpr.eqns:
-            yield eqn.primitive.name
-            for sub in jax.extend.core.jaxprs_in_params(eqn.params):
-                yield from primitives(sub)
-
-    def sorts(fn):   # a new function each time: make_jaxpr caches the trace of one
-        return "sort" in set(primitives(jax.make_jaxpr(lambda v: fn(v))(x).jaxpr))
-
-    assert jax.default_backend() in sorting.PAIRWISE_BACKENDS
-    pairwise = np.asarray(sorting.argsort(x))
-    assert not sorts(sorting.argsort) and not sorts(lambda v: sorting.ranks_and_order((v[0],))[0])
-    monkeypatch.setattr(sorting, "PAIRWISE_BACKENDS", ())
-    assert sorts(sorting.argsort) and sorts(lambda v: sorting.ranks_and_order((v[0],))[0])
-    np.testing.assert_array_equal(np.asarray(sorting.argsort(x)), pairwise)

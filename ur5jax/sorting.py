@@ -9,7 +9,6 @@ that go before it (an earlier key decides, ties go to the lower index, as in a s
 sort), and the order is the inverse permutation of the ranks.  `python -m
 benchmarks.sorting` on that CPU: one order of 200 values 1.3-2.3x faster than the sort,
 of 600 values 1.1x, 100 rows of 100 values 6x (the machine's speed moves each run).
-On a GPU the sorts stay XLA's (`pairwise`).
 
 It serves the sorts that run many times a generation: MOEA/D's visiting order (P sorts),
 the archive's pruning rounds (a sort a round) and its dominance sweep (also twice in
@@ -32,21 +31,6 @@ import jax.numpy as jnp
 from jax import Array
 
 PAIRWISE_LIMIT = 400  # longest axis sorted by comparisons (n^2 work); a sort above it
-PAIRWISE_BACKENDS = ("cpu",)  # the backends that order by comparisons (`pairwise`)
-
-
-def pairwise(n: int) -> bool:
-    """Whether an axis of n values is ordered by comparisons: n <= PAIRWISE_LIMIT, on a
-    backend of PAIRWISE_BACKENDS (CPU).
-
-    Elsewhere XLA's sort serves.  On one NVIDIA H200 (jax 0.11.2, float32, 2026-12-24) the
-    pairwise orders ran no faster (MOEA/D and NSGA-II on ZDT1, P = 100 x 250: 1.04x and
-    1.13x; the `thesis` preset's direct, incremental and two_layer over 5 seeds: the runs
-    within 8 %, every hypervolume equal), and the sweep's programs compiled 12-22 s longer
-    (direct 24.7 -> 36.6 s, incremental 22.8 -> 44.9 s, two_layer 19.0 -> 37.1 s).  The
-    permutation is the same either way, so the backend changes no result.
-    """
-    return n <= PAIRWISE_LIMIT and jax.default_backend() in PAIRWISE_BACKENDS
 
 
 def sort_key(x: Array) -> Array:
@@ -82,7 +66,7 @@ def lexsort(keys, axis: int = -1) -> Array:
       axis: the axis sorted along.
     """
     keys = [jnp.asarray(k) for k in keys]
-    if keys[0].ndim == 0 or not pairwise(keys[0].shape[axis]):
+    if keys[0].ndim == 0 or keys[0].shape[axis] > PAIRWISE_LIMIT:
         return jnp.lexsort(keys, axis=axis)
     ordered = [jnp.moveaxis(sort_key(k), axis, -1) for k in keys]
     order = _pairwise_order
@@ -102,7 +86,7 @@ def ranks_and_order(keys) -> tuple[Array, Array]:
     jnp's sort, the other way round."""
     keys = [jnp.asarray(k) for k in keys]
     n = keys[0].shape[0]
-    if not pairwise(n):
+    if n > PAIRWISE_LIMIT:
         order = jnp.lexsort(keys)
         return _inverse(order.astype(jnp.int32), jnp.int32), order
     rank = _pairwise_ranks(*[sort_key(k) for k in keys])
