@@ -15,6 +15,7 @@ depends on an earlier run.  A cache hit returns the executable XLA compiled for 
 same program and options, so results do not change.
 """
 
+import importlib.metadata
 import os
 import shutil
 import tempfile
@@ -37,11 +38,31 @@ os.environ["JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES"] = "0"
 # in float64 too).  The tests marked `xla_defaults` mostly run rather than compile (at
 # level 0 their loops ran 2-4x longer): they take XLA's default level back for ur5jax's
 # entry points (`compiler.extra_options`).  `.ci/run` runs the suite both ways.
+# With jaxlib 0.10 the session also emits every loop with XLA:CPU's classic emitter,
+# as ur5jax's own entry points are compiled there (`compiler.CPU_OPTIONS`), so that the
+# tests' own jits and the eager operations of their oracles compile as fast (test_kinematics,
+# test_collision, test_variation and test_optim_step in one process, 2026-12-25, the
+# 2-core CPU, three runs each way alternated: 88-93 s -> 62-67 s); jaxlib 0.11 no
+# longer knows the flag, and XLA stops at an unknown flag in XLA_FLAGS.
 XLA_DEFAULTS = os.environ.get("UR5JAX_TEST_XLA_DEFAULTS", "").lower() not in ("", "0", "false", "no")
 LEVEL_0 = "--xla_backend_optimization_level=0"
+CLASSIC_EMITTER = "--xla_cpu_use_fusion_emitters=false"
 XLA_DEFAULT_LEVEL = 3  # DebugOptions' default (xla/debug_options_flags.cc)
-if not XLA_DEFAULTS and LEVEL_0 not in os.environ.get("XLA_FLAGS", ""):
-    os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {LEVEL_0}".strip()
+
+
+def _jaxlib_below(major: int, minor: int) -> bool:
+    try:
+        version = importlib.metadata.version("jaxlib")
+    except importlib.metadata.PackageNotFoundError:
+        return False
+    return tuple(int(part) for part in version.split(".")[:2]) < (major, minor)
+
+
+TEST_FLAGS = () if XLA_DEFAULTS else (LEVEL_0, *((CLASSIC_EMITTER,) if _jaxlib_below(0, 11) else ()))
+_flags = os.environ.get("XLA_FLAGS", "").split()
+os.environ["XLA_FLAGS"] = " ".join(_flags + [flag for flag in TEST_FLAGS if flag not in _flags])
+if not os.environ["XLA_FLAGS"]:
+    del os.environ["XLA_FLAGS"]
 
 import jax  # noqa: E402
 
@@ -77,10 +98,10 @@ def pytest_collection_modifyitems(config, items):
 
 
 def user_environment(env=None) -> dict:
-    """`env` (default os.environ) without this session's level-0 flag: a process that
-    compiles as a user's does."""
+    """`env` (default os.environ) without this session's XLA flags (`TEST_FLAGS`): a
+    process that compiles as a user's does."""
     env = dict(os.environ if env is None else env)
-    flags = " ".join(flag for flag in env.get("XLA_FLAGS", "").split() if flag != LEVEL_0)
+    flags = " ".join(flag for flag in env.get("XLA_FLAGS", "").split() if flag not in TEST_FLAGS)
     if flags:
         env["XLA_FLAGS"] = flags
     else:

@@ -63,14 +63,17 @@ def test_evaluator_compiles_without_ynnpack_fusions(robot64):
 
 
 def test_evaluator_with_options_agrees_with_xla_defaults(robot64):
-    """The options change fusion, not arithmetic: the same scores to rounding (float64)."""
+    """The options change fusion, not arithmetic: the same scores to rounding (float64).
+    The reference is compiled with XLA's default emitter whatever XLA_FLAGS say
+    (tests/conftest.py picks the classic one for the session's own jits)."""
     scene = load_scene(robot64, "thesis")
     enc = encodings.make_encoding("direct", 5, scene.q_start, scene.q_goal)
     evaluate = problem.make_evaluator(robot64, scene, enc, problem.ProblemConfig(samples_per_segment=3),
                                       breakdown=True)
     rng = np.random.default_rng(1)
     x = jnp.asarray(np.asarray(encodings.initial_guess(enc, 6.0)) + rng.normal(0, 0.3, (16, enc.lower.shape[0])))
-    fast, default = evaluate(x), jax.jit(problem.score_population)(evaluate, x)
+    defaults = compiler.accepted({"xla_cpu_use_fusion_emitters": True})   # XLA's own default
+    fast, default = evaluate(x), jax.jit(problem.score_population, compiler_options=defaults)(evaluate, x)
     assert float(jnp.max(fast[1])) > 0  # some paths violate constraints, so the breakdown is exercised
     for a, b in zip(fast, default):
         np.testing.assert_allclose(a, b, rtol=1e-10, atol=1e-12)
