@@ -28,6 +28,7 @@ float32 and 8 of 10 in float64 were feasible, and all but one of those measured
 The test session runs with jax_enable_x64 on (tests/conftest.py); the budgets were
 checked in float32 (`benchmarks.fronts`) and float64.
 """
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -51,9 +52,27 @@ VARIANTS = {
 SEEDS = (0, 1, 2)
 
 
+# ZDT1-3 share their box ([0, 1]^30) and shapes, so each variant's loop is compiled once
+# for the three: the problem is a traced branch index (`optim.common.split_problem`
+# passes a problem's array leaves to the compiled loop), about 3 s of XLA's default level
+# per loop and problem spared.  Each run still evaluates only its own problem, and
+# check_front re-evaluates the archive with the problem itself.
+SHARED_LOOP = ("zdt1", "zdt2", "zdt3")
+
+
+def _one_of_shared(index, x):
+    return jax.lax.switch(index, [PROBLEMS[name].evaluate for name in SHARED_LOOP], x)
+
+
+def problem_function(name):
+    if name in SHARED_LOOP:
+        return jax.tree_util.Partial(_one_of_shared, jnp.int32(SHARED_LOOP.index(name)))
+    return PROBLEMS[name].evaluate
+
+
 def solve(name, algorithm, options, seed=0):
     problem = PROBLEMS[name]
-    return uo.optimize(problem.evaluate, problem.lower, problem.upper, algorithm=algorithm,
+    return uo.optimize(problem_function(name), problem.lower, problem.upper, algorithm=algorithm,
                        population=POPULATION, generations=GENERATIONS, seed=seed, **options)
 
 
