@@ -17,6 +17,7 @@ same program and options, so results do not change.
 
 import importlib.metadata
 import os
+import re
 import shutil
 import tempfile
 
@@ -52,14 +53,19 @@ XLA_DEFAULT_LEVEL = 3  # DebugOptions' default (xla/debug_options_flags.cc)
 
 def _jaxlib_below(major: int, minor: int) -> bool:
     try:
-        version = importlib.metadata.version("jaxlib")
+        found = re.match(r"(\d+)\.(\d+)", importlib.metadata.version("jaxlib"))
     except importlib.metadata.PackageNotFoundError:
         return False
-    return tuple(int(part) for part in version.split(".")[:2]) < (major, minor)
+    return found is not None and (int(found[1]), int(found[2])) < (major, minor)
 
 
 TEST_FLAGS = () if XLA_DEFAULTS else (LEVEL_0, *((CLASSIC_EMITTER,) if _jaxlib_below(0, 11) else ()))
 _flags = os.environ.get("XLA_FLAGS", "").split()
+# the flags this session added (an xdist worker finds its controller's already there and
+# inherits ADDED through UR5JAX_TEST_ADDED_FLAGS): user_environment removes these alone
+ADDED = tuple(os.environ.get("UR5JAX_TEST_ADDED_FLAGS", " ".join(flag for flag in TEST_FLAGS
+                                                                  if flag not in _flags)).split())
+os.environ["UR5JAX_TEST_ADDED_FLAGS"] = " ".join(ADDED)
 os.environ["XLA_FLAGS"] = " ".join(_flags + [flag for flag in TEST_FLAGS if flag not in _flags])
 if not os.environ["XLA_FLAGS"]:
     del os.environ["XLA_FLAGS"]
@@ -98,10 +104,10 @@ def pytest_collection_modifyitems(config, items):
 
 
 def user_environment(env=None) -> dict:
-    """`env` (default os.environ) without this session's XLA flags (`TEST_FLAGS`): a
-    process that compiles as a user's does."""
+    """`env` (default os.environ) without the XLA flags this session added (`ADDED`; flags
+    that were in XLA_FLAGS before stay): a process that compiles as a user's does."""
     env = dict(os.environ if env is None else env)
-    flags = " ".join(flag for flag in env.get("XLA_FLAGS", "").split() if flag not in TEST_FLAGS)
+    flags = " ".join(flag for flag in env.get("XLA_FLAGS", "").split() if flag not in ADDED)
     if flags:
         env["XLA_FLAGS"] = flags
     else:

@@ -56,7 +56,8 @@ SEEDS = (0, 1, 2)
 # for the three: the problem is a traced branch index (`optim.common.split_problem`
 # passes a problem's array leaves to the compiled loop), about 3 s of XLA's default level
 # per loop and problem spared.  Each run still evaluates only its own problem, and
-# check_front re-evaluates the archive with the problem itself.
+# check_front re-evaluates the archive with the problem itself.  The per-seed figures of the
+# module docstring were measured on the loops without the switch, which round otherwise.
 SHARED_LOOP = ("zdt1", "zdt2", "zdt3")
 
 

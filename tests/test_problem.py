@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from benchmarks.reference_evaluator import evaluate_path
+from tests.conftest import LEVEL_0, user_environment
 from ur5jax import encodings, problem
 from ur5jax.scene import load_scene
 
@@ -182,8 +183,8 @@ def test_gradient_is_finite_at_the_cpu_backends_lowest_optimisation_level():
     """The wiggly path of test_differentiable with XLA's CPU code at LLVM level 0: with
     jnp.max in place of problem.peak every entry of this gradient was NaN (0 / 0 in
     jnp.max's derivative, which finds the maxima by equality), at level 2 finite."""
-    env = {key: value for key, value in os.environ.items() if key != "JAX_COMPILATION_CACHE_DIR"}
-    env["XLA_FLAGS"] = f"{env.get('XLA_FLAGS', '')} --xla_backend_optimization_level=0".strip()
+    env = {key: value for key, value in user_environment().items() if key != "JAX_COMPILATION_CACHE_DIR"}
+    env["XLA_FLAGS"] = f"{env.get('XLA_FLAGS', '')} {LEVEL_0}".strip()   # level 0 alone, XLA's default emitter
     done = subprocess.run([sys.executable, "-c", GRADIENT_AT_O0], env=env, capture_output=True, text=True,
                           timeout=300)
     assert done.returncode == 0, done.stderr[-2000:]
